@@ -1,0 +1,47 @@
+"""siloheap — heaps of granular matter growing in a silo.
+
+The Hadeler–Kuttler two-layer model in a silo: similarity solutions (exact formulas
+and finite elements) and the time evolution (an explicit upwind finite-difference
+scheme), compared with each other. See ``siloheap.case`` for case files.
+"""
+
+__version__ = "0.1.0"
+
+from .case import Case, load_case
+from .domains import Annulus, Disk, Ellipse, Interval, LShape, Polygon, Rectangle
+from .errors import CaseError, EvolutionError
+from .evolution import Evolution, EvolutionOptions, State, evolve
+from .material import Material
+from .results import EvolutionResult, SimilarityResult, load_result
+from .similarity import similarity
+from .sources import Ball, Box, Function, Point, Source, Uniform
+
+__all__ = [
+    "__version__",
+    "Case",
+    "load_case",
+    "Interval",
+    "Rectangle",
+    "Disk",
+    "Ellipse",
+    "Annulus",
+    "LShape",
+    "Polygon",
+    "Material",
+    "Source",
+    "Box",
+    "Ball",
+    "Point",
+    "Uniform",
+    "Function",
+    "similarity",
+    "Evolution",
+    "EvolutionOptions",
+    "State",
+    "evolve",
+    "SimilarityResult",
+    "EvolutionResult",
+    "load_result",
+    "CaseError",
+    "EvolutionError",
+]

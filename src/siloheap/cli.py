@@ -1,0 +1,308 @@
+"""The ``siloheap`` command: parse, build the case, call the library, print or save.
+
+Exit codes: 0 on success, 2 on bad input (one line on standard error naming the
+key and the reason), 1 when a run fails numerically (its last good state is kept).
+"""
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import CaseError, EvolutionError
+
+__all__ = ["main"]
+
+OUT_SUFFIXES = {"similarity": (".npz", ".vtu"), "evolve": (".npz",)}
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number (got {text!r})") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number (got {text!r})")
+    return value
+
+
+def _times(text):
+    try:
+        return [float(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be comma-separated times (got {text!r})") from None
+
+
+def build_parser():
+    parser = _Parser(prog="siloheap", description="Heaps of granular matter growing in a silo (Hadeler–Kuttler model).")
+    parser.add_argument("--version", action="version", version=f"siloheap {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("check", help="validate a case file and describe it")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("similarity", help="similarity solution (exact or finite elements)")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument(
+        "--method", choices=("exact", "fe"), default="fe", help="exact formulas or finite elements (default fe)"
+    )
+    p.add_argument(
+        "--solver", choices=("auto", "direct", "amg"), default="auto", help="FE linear solver (default auto)"
+    )
+    _outputs(p, "similarity")
+
+    p = sub.add_parser("evolve", help="time evolution by the explicit upwind scheme")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--scheme", choices=("conservative", "node"), help="transport formula (default conservative)")
+    p.add_argument("--slope", choices=("godunov", "maxabs"), help="slope in the exchange term (default godunov)")
+    p.add_argument("--tol", type=_positive_float, help="similarity stopping tolerance (default 1e-3)")
+    p.add_argument("--safety", type=_positive_float, help="Δt as a fraction of the positivity bound (default 0.2)")
+    p.add_argument("--cfl", type=_positive_float, help="Δt at most cfl·h/(αβ) (default 0.25)")
+    p.add_argument("--t-max", type=_positive_float, help="final time at the latest (default 1000)")
+    p.add_argument("--max-steps", type=int, help="stop after this many steps")
+    p.add_argument("--snapshots", type=_times, help="comma-separated times at which to record u and v")
+    p.add_argument("--backend", choices=("numba", "numpy"), help="compiled kernel or its numpy twin (default numba)")
+    p.add_argument("--wall-time", type=_positive_float, help="stop after this many seconds")
+    p.add_argument("--checkpoint", help="write the full state to this .npz file")
+    p.add_argument(
+        "--checkpoint-every", type=_positive_float, default=60.0, help="seconds between checkpoints (default 60)"
+    )
+    p.add_argument("--resume", help="continue from this checkpoint")
+    p.add_argument(
+        "--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)"
+    )
+    _outputs(p, "evolve")
+
+    p = sub.add_parser("compare", help="exact vs finite elements vs stopped evolution")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+    p = sub.add_parser("table1", help="the paper's convergence table (1D)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--tol", type=_positive_float, help="stopping tolerance of the evolution (default 1e-5)")
+    p.add_argument("--h", type=_times, help="comma-separated grid spacings (default 0.01,0.005,0.0025,0.001)")
+
+    p = sub.add_parser("paper", help="reproduce the paper's figures and table")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--quick", action="store_true", help="coarse grids: a fast check that every figure is made")
+    return parser
+
+
+def _outputs(p, command):
+    suffixes = "|".join(OUT_SUFFIXES[command])
+    p.add_argument("--out", help=f"save the result ({suffixes})")
+    p.add_argument("--plot", help="save a figure (.png|.pdf|.svg)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+
+
+def _check_path(option, path, suffixes):
+    if path is None:
+        return
+    path = Path(path)
+    if path.suffix not in suffixes:
+        raise CaseError(option, f"must end in {' or '.join(suffixes)} (got {str(path)!r})")
+    if not path.parent.is_dir():
+        raise CaseError(option, f"the directory {str(path.parent)!r} does not exist")
+
+
+def _print(summary, as_json, title):
+    if as_json:
+        print(json.dumps(summary, indent=2, default=_json_default))
+        return
+    print(title)
+    for key, value in summary.items():
+        print(f"  {key:<14} {value:.6g}" if isinstance(value, float) else f"  {key:<14} {value}")
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot write {type(value).__name__} as JSON")
+
+
+def _finite(x):
+    return x if math.isfinite(x) else None
+
+
+def cmd_check(args):
+    from .case import load_case
+
+    case = load_case(args.case)
+    g = case.grid
+    summary = {
+        "silo": case.silo.kind,
+        "dim": case.dim,
+        "area": case.silo.area,
+        "terms": len(case.source),
+        "h": case.h,
+        "grid": list(g.shape[::-1][: case.dim]),
+        "active_nodes": g.n_active,
+        "grid_area": g.area,
+    }
+    _print(summary, args.json, f"{args.case}: valid")
+
+
+def cmd_similarity(args):
+    from .case import load_case
+    from .similarity import similarity
+
+    _check_path("--out", args.out, OUT_SUFFIXES["similarity"])
+    _check_path("--plot", args.plot, PLOT_SUFFIXES)
+    case = load_case(args.case)
+    if args.out and args.out.endswith(".vtu") and args.method != "fe":
+        raise CaseError("--out", "a .vtu file needs the finite-element mesh: use --method fe or save .npz")
+    result = similarity(case, args.method, **({"solver": args.solver} if args.method == "fe" else {}))
+    if args.out:
+        result.save(args.out)
+    if args.plot:
+        from .plotting import plot_result
+
+        plot_result(result, args.plot)
+    finite_V = result.V[[math.isfinite(x) for x in result.V]]
+    summary = {
+        "method": args.method,
+        "c": result.c,
+        "nodes": len(result.points),
+        "U_max": float(result.U.max()),
+        "V_min": float(finite_V.min()),
+        "V_max": float(finite_V.max()),
+    }
+    if args.method == "fe":
+        summary["cells"] = len(result.cells)
+        summary["seconds"] = sum(result.meta["timings"].values())
+    if args.out:
+        summary["out"] = args.out
+    _print(summary, args.json, f"similarity solution ({args.method}) of {args.case}")
+
+
+def cmd_evolve(args):
+    from .case import Case, load_case
+    from .evolution import Evolution
+    from .trackers import Checkpoint, ProgressBar, load_checkpoint
+
+    _check_path("--out", args.out, OUT_SUFFIXES["evolve"])
+    _check_path("--plot", args.plot, PLOT_SUFFIXES)
+    _check_path("--checkpoint", args.checkpoint, (".npz",))
+    case = load_case(args.case)
+    options = case.evolution.replace(
+        scheme=args.scheme,
+        slope=args.slope,
+        tol=args.tol,
+        safety=args.safety,
+        cfl=args.cfl,
+        t_max=args.t_max,
+        max_steps=args.max_steps,
+        snapshots=args.snapshots,
+        backend=args.backend,
+    )
+    state = None
+    if args.resume:
+        saved_case, saved_options, state = load_checkpoint(args.resume)
+        if Case.from_dict(saved_case).to_dict() != case.to_dict():
+            raise CaseError("--resume", f"{args.resume!r} was written for a different case")
+        if saved_options != options.to_dict():
+            raise CaseError("--resume", f"{args.resume!r} was written with other evolution options: {saved_options}")
+    trackers = [ProgressBar(args.progress)]
+    if args.checkpoint:
+        trackers.append(Checkpoint(args.checkpoint, args.checkpoint_every))
+    evolution = Evolution(case, options)
+    try:
+        result = evolution.run(state=state, trackers=trackers, wall_time=args.wall_time)
+    except EvolutionError as exc:
+        kept = f"; last good state saved to {args.checkpoint}" if args.checkpoint else ""
+        print(f"siloheap: evolution failed: {exc}{kept}", file=sys.stderr)
+        return 1
+    if args.out:
+        result.save(args.out)
+    if args.plot:
+        from .plotting import plot_result
+
+        plot_result(result, args.plot)
+    summary = {
+        "t": result.t,
+        "steps": result.steps,
+        "stop": result.meta["stop"],
+        "converged": result.converged,
+        "spread": _finite(result.spread),
+        "growth": result.growth,
+        "c": result.c,
+        "mass": result.mass,
+        "poured": result.poured,
+        "mass_error": (result.mass - result.poured) / result.poured if result.poured else 0.0,
+        "nodes": len(result.points),
+    }
+    if args.out:
+        summary["out"] = args.out
+    _print(summary, args.json, f"evolution of {args.case}")
+    return 0
+
+
+def cmd_compare(args):
+    from .case import load_case
+    from .compare import compare
+
+    case = load_case(args.case)
+    summary = compare(case)
+    _print(summary, args.json, f"comparison for {args.case}")
+
+
+def cmd_table1(args):
+    from .compare import TABLE1_H, table1
+
+    hs = tuple(args.h) if args.h else TABLE1_H
+    for h in hs:
+        if not (h > 0 and abs(round(1 / h) - 1 / h) < 1e-6 * (1 / h)):
+            raise CaseError("--h", f"every spacing must divide 1 (got {h})")
+    table = table1(hs, tol=args.tol)
+    if args.json:
+        print(json.dumps(table, indent=2, default=_json_default))
+        return
+    from .paper import table1_markdown
+
+    print(table1_markdown(table))
+
+
+def cmd_paper(args):
+    from .paper import make_paper
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CaseError("--out", f"{str(out)!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    for path in make_paper(out, quick=args.quick):
+        print(path)
+
+
+COMMANDS = {
+    "check": cmd_check,
+    "similarity": cmd_similarity,
+    "evolve": cmd_evolve,
+    "compare": cmd_compare,
+    "table1": cmd_table1,
+    "paper": cmd_paper,
+}
+
+
+def main(argv=None):
+    """Entry point of the ``siloheap`` command; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args) or 0
+    except CaseError as exc:
+        print(f"siloheap: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

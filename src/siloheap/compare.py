@@ -1,0 +1,236 @@
+"""Comparisons: exact vs finite elements vs the stopped evolution, and the paper's table.
+
+Conventions (SPEC §3–§4): every U is normalised to min 0 over the nodes before it
+is compared. Against an exact solution, the finite-element V (P0) is compared at
+the element midpoints (centroids), where the 1D construction is exact, and the
+finite-difference v^d at the grid nodes. Between the two methods, the nodal
+finite-element V (the mean of the cells around a node) is compared with v^d at the
+grid nodes. Errors are maxima (L∞) over those points.
+"""
+
+import time
+
+import numpy as np
+
+from .errors import CaseError
+
+__all__ = ["compare", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
+
+#: The grid spacings of the paper's convergence table.
+TABLE1_H = (0.01, 0.005, 0.0025, 0.001)
+#: Stopping tolerance of the table's evolutions. With the default 1e-3 the stopping
+#: criterion, not the grid, sets ‖U − u^d‖∞ from h = 0.0025 on (7.4e-6, then 7.5e-6
+#: at h = 0.001); at 1e-5 the grid does down to h = 0.001.
+TABLE1_TOL = 1e-5
+#: Errors below this are round-off: no order is fitted to them.
+ROUNDOFF = 1e-13
+V_COMPARISON = "V: finite elements at element midpoints (P0), finite differences at the nodes"
+
+
+def observed_orders(h, errors):
+    """Orders log(e_k/e_{k+1}) / log(h_k/h_{k+1}) between successive rows, and the fitted slope.
+
+    Parameters
+    ----------
+    h, errors : array_like, shape (k,)
+
+    Returns
+    -------
+    pairwise : ndarray, shape (k - 1,)
+    fitted : float
+        Least-squares slope of log e against log h.
+    """
+    h, e = np.log(np.asarray(h, dtype=float)), np.log(np.asarray(errors, dtype=float))
+    return (e[:-1] - e[1:]) / (h[:-1] - h[1:]), float(np.polyfit(h, e, 1)[0])
+
+
+def fe_at_points(fe, points):
+    """The finite-element U and nodal V, interpolated (P1) at arbitrary points of the mesh.
+
+    The nodal V is the measure-weighted mean of the P0 values around each node; at
+    the mesh's own nodes the interpolation returns the nodal values.
+
+    Parameters
+    ----------
+    fe : SimilarityResult
+        A finite-element result (with cells).
+    points : ndarray, shape (n, d)
+
+    Returns
+    -------
+    U, V : ndarray, shape (n,)
+        NaN at points outside the mesh (a curved wall's polygon Ω_h lies inside Ω).
+    """
+    import skfem
+
+    if fe.points.shape[1] == 1:
+        x = fe.points[:, 0]
+        order = np.argsort(x)
+        return np.interp(points[:, 0], x[order], fe.U[order]), np.interp(points[:, 0], x[order], fe.V[order])
+    mesh = skfem.MeshTri(fe.points.T, fe.cells.T)
+    cells = np.atleast_1d(mesh.element_finder()(points[:, 0], points[:, 1]))
+    U = np.full(len(points), np.nan)
+    V = np.full(len(points), np.nan)
+    ok = cells >= 0
+    vertices = fe.cells[cells[ok]]
+    tri = fe.points[vertices]
+    edges = np.swapaxes(tri[:, 1:] - tri[:, :1], 1, 2)
+    lam = np.linalg.solve(edges, (points[ok] - tri[:, 0])[..., None])[..., 0]
+    bary = np.column_stack([1 - lam.sum(axis=1), lam])
+    U[ok] = (bary * fe.U[vertices]).sum(axis=1)
+    V[ok] = (bary * fe.V[vertices]).sum(axis=1)
+    return U, V
+
+
+def _normalised(U):
+    return U - np.nanmin(U)
+
+
+def compare(case, evolution=None, solver="auto"):
+    """Compare the similarity solutions of a case with each other and with the evolution.
+
+    In 1D, and on disks with radial sources, the exact solution is the reference;
+    the finite elements are compared with it at their nodes (U) and midpoints (V),
+    and the stopped evolution at the grid nodes. In any case the finite elements
+    and the evolution are compared with each other at the grid nodes (the two
+    share their nodes on grid-aligned silos).
+
+    Parameters
+    ----------
+    case : siloheap.case.Case
+    evolution : EvolutionResult, optional
+        A stopped evolution; run with the case's options when not given.
+    solver : str
+        Finite-element linear solver.
+
+    Returns
+    -------
+    dict
+        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ (finite elements vs
+        evolution, at the grid nodes), ``t_stop``, ``steps``, ``converged``,
+        ``c``, ``growth``, ``mass_error``, and where an exact solution exists
+        ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
+    """
+    from .evolution import evolve
+    from .exact import exact_similarity
+    from .similarity import similarity
+
+    clock = time.perf_counter()
+    fe = similarity(case, "fe", solver=solver)
+    t_fe = time.perf_counter() - clock
+    clock = time.perf_counter()
+    fd = evolve(case) if evolution is None else evolution
+    t_fd = time.perf_counter() - clock
+    U_fe_nodes, V_fe_nodes = fe_at_points(fe, fd.points)
+    inside = np.isfinite(U_fe_nodes)
+    U_fe_nodes = U_fe_nodes - U_fe_nodes[inside].min()
+    profile = fd.u - fd.u[inside].min()
+    out = {
+        "u_err": float(np.abs(U_fe_nodes - profile)[inside].max()),
+        "v_err": float(np.abs(V_fe_nodes - fd.v)[inside].max()),
+        "compared_nodes": int(inside.sum()),
+        "t_stop": fd.t,
+        "steps": fd.steps,
+        "converged": fd.converged,
+        "c": fe.c,
+        "c_fd": fd.c,
+        "growth": fd.growth,
+        "mass_error": (fd.mass - fd.poured) / fd.poured,
+        "time_fe": t_fe,
+        "time_fd": t_fd,
+        "comparison": "fe vs fd: U and nodal V at the grid nodes; against the exact solution: " + V_COMPARISON,
+    }
+    try:
+        exact = exact_similarity(case)
+    except CaseError:
+        return out
+    U_ex, V_ex = _exact_at(case, fd.points)
+    mid_U, mid_V = _exact_at(case, _midpoints(fe))
+    finite = np.isfinite(V_ex)
+    out.update(
+        {
+            "U_fe": float(np.abs(exact.U - fe.U).max()),
+            "V_fe": float(np.nanmax(np.abs(mid_V - fe.V_cells))),
+            "U_fd": float(np.abs(_normalised(U_ex) - (fd.u - fd.u.min())).max()),
+            "V_fd": float(np.abs(V_ex - fd.v)[finite].max()),
+        }
+    )
+    return out
+
+
+def _midpoints(fe):
+    return fe.points[fe.cells].mean(axis=1)
+
+
+def _exact_at(case, points):
+    """Exact U (not normalised) and V at arbitrary points of an interval or a disk."""
+    from .domains import Interval
+    from .exact import similarity_1d, similarity_radial
+
+    if isinstance(case.silo, Interval):
+        U, V, _ = similarity_1d(case.source, case.silo.length, case.material, points[:, 0])
+    else:
+        center = np.array(case.silo.center)
+        r = np.linalg.norm(points - center, axis=1)
+        U, V, _ = similarity_radial(case.source, case.silo.radius, center, case.material, r)
+    return U, V
+
+
+def table1(hs=TABLE1_H, tol=None, backend="numba"):
+    """The paper's convergence table: f = 0.1 on [0.45, 0.55], α = β = γ = 1, Ω = (0, 1).
+
+    Parameters
+    ----------
+    hs : sequence of float
+        Grid spacings.
+    tol : float, optional
+        Stopping tolerance of the evolution (default :data:`TABLE1_TOL`).
+    backend : str
+
+    Returns
+    -------
+    dict
+        ``rows``: one dict per h with ``h``, ``U_fe``, ``U_fd``, ``V_fe``, ``V_fd``,
+        ``t_stop``, ``steps`` (and ``seconds``); ``orders``: for each error column,
+        the pairwise orders and the fitted slope (None for a column exact to
+        round-off); ``comparison``: how V is compared; ``tol``.
+    """
+    from .case import Case
+    from .domains import Interval
+    from .evolution import EvolutionOptions
+    from .sources import Box
+
+    tol = TABLE1_TOL if tol is None else tol
+    rows = []
+    for h in hs:
+        clock = time.perf_counter()
+        options = EvolutionOptions(tol=tol, backend=backend)
+        case = Case(silo=Interval(1.0), source=[Box([0.45], [0.55], 0.1)], h=h, evolution=options)
+        result = compare(case)
+        rows.append(
+            {
+                "h": h,
+                "U_fe": result["U_fe"],
+                "U_fd": result["U_fd"],
+                "V_fe": result["V_fe"],
+                "V_fd": result["V_fd"],
+                "t_stop": result["t_stop"],
+                "steps": result["steps"],
+                "converged": result["converged"],
+                "seconds": time.perf_counter() - clock,
+            }
+        )
+    orders = {}
+    for key in ("U_fe", "U_fd", "V_fe", "V_fd"):
+        errors = [row[key] for row in rows]
+        if max(errors) < ROUNDOFF or len(rows) < 2:
+            orders[key] = None
+            continue
+        pairwise, fitted = observed_orders([row["h"] for row in rows], errors)
+        orders[key] = {"pairwise": pairwise.tolist(), "fitted": fitted}
+    return {
+        "rows": rows,
+        "orders": orders,
+        "comparison": V_COMPARISON,
+        "tol": tol,
+    }

@@ -1,0 +1,450 @@
+"""Silo cross-sections: the domains Ω in which the heap grows.
+
+A silo is plain data — its shape and size — with the geometric queries the solvers
+need: bounds, measure, whether points, balls and boxes lie inside it, and (in 2D)
+boundary loops for a mesher. Meshes and grids are built from silos elsewhere
+(:mod:`siloheap.meshing`, :mod:`siloheap.grid`).
+"""
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from . import geometry
+from .errors import CaseError
+
+__all__ = [
+    "Silo",
+    "Interval",
+    "Rectangle",
+    "Disk",
+    "Ellipse",
+    "Annulus",
+    "Polygon",
+    "LShape",
+    "SILO_KINDS",
+]
+
+#: Relative tolerance (times the silo's diameter) of the inside tests: a point on the
+#: wall up to round-off counts as inside the closed silo.
+INSIDE_RTOL = 1e-9
+
+
+def _as_point(value, dim, key):
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
+        raise CaseError(key, f"must be a list of {dim} finite numbers (got {value!r})")
+    return arr
+
+
+def _positive(value, key):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+        raise CaseError(key, f"must be a positive number (got {value!r})")
+    return float(value)
+
+
+class Silo(ABC):
+    """A silo cross-section Ω ⊂ ℝ^d (d = 1 or 2), closed: walls belong to it."""
+
+    kind: ClassVar[str]
+    dim: ClassVar[int]
+    #: True when every wall lies on a line x = const or y = const through the corner
+    #: of the bounding box, so that a grid whose spacing divides the extents has its
+    #: nodes on the walls (interval, rectangle, L-shape).
+    grid_aligned: ClassVar[bool] = False
+
+    @abstractmethod
+    def bounds(self):
+        """Bounding box.
+
+        Returns
+        -------
+        lower, upper : ndarray, shape (d,)
+        """
+
+    @property
+    @abstractmethod
+    def area(self):
+        """Measure of Ω (a length in 1D)."""
+
+    @abstractmethod
+    def contains(self, points, tol=None):
+        """Whether points lie in the closed silo.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, d)
+        tol : float, optional
+            Absolute tolerance; default ``INSIDE_RTOL`` times the diameter.
+
+        Returns
+        -------
+        ndarray of bool, shape (n,)
+        """
+
+    @abstractmethod
+    def contains_ball(self, center, radius):
+        """Whether the closed ball B(center, radius) lies in the closed silo."""
+
+    @abstractmethod
+    def contains_box(self, lower, upper):
+        """Whether the closed box [lower, upper] lies in the closed silo."""
+
+    @abstractmethod
+    def params(self):
+        """The case-file keys that describe this silo, as a dict."""
+
+    @property
+    def diameter(self):
+        """Diameter of the bounding box."""
+        lower, upper = self.bounds()
+        return float(np.linalg.norm(upper - lower))
+
+    def _tol(self, tol):
+        return INSIDE_RTOL * self.diameter if tol is None else tol
+
+    def boundary_loops(self, h):
+        """Closed polygonal loops approximating the walls, vertices at most h apart.
+
+        Returns
+        -------
+        list of ndarray, shape (k, 2)
+            The outer wall first (counter-clockwise), then the walls of holes.
+        """
+        raise NotImplementedError(f"a {self.kind} silo has no boundary loops")
+
+    def hole_points(self):
+        """One point inside each hole of the silo (for the mesher), shape (k, 2)."""
+        return np.zeros((0, 2))
+
+
+def _points(points, dim):
+    pts = np.asarray(points, dtype=float)
+    return pts.reshape(-1, dim)
+
+
+@dataclass(frozen=True)
+class Interval(Silo):
+    """The interval Ω = (0, length)."""
+
+    length: float = 1.0
+    kind: ClassVar[str] = "interval"
+    dim: ClassVar[int] = 1
+    grid_aligned: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _positive(self.length, "silo.length")
+
+    def bounds(self):
+        return np.array([0.0]), np.array([float(self.length)])
+
+    @property
+    def area(self):
+        return float(self.length)
+
+    def contains(self, points, tol=None):
+        x = _points(points, 1)[:, 0]
+        tol = self._tol(tol)
+        return (x >= -tol) & (x <= self.length + tol)
+
+    def contains_ball(self, center, radius):
+        return self.contains_box(np.asarray(center) - radius, np.asarray(center) + radius)
+
+    def contains_box(self, lower, upper):
+        return bool(self.contains([lower, upper]).all())
+
+    def params(self):
+        return {"shape": self.kind, "length": float(self.length)}
+
+
+@dataclass(frozen=True)
+class Rectangle(Silo):
+    """The rectangle Ω = (0, Lx) × (0, Ly)."""
+
+    size: tuple = (1.0, 1.0)
+    kind: ClassVar[str] = "rectangle"
+    dim: ClassVar[int] = 2
+    grid_aligned: ClassVar[bool] = True
+
+    def __post_init__(self):
+        size = _as_point(self.size, 2, "silo.size")
+        for k in range(2):
+            _positive(size[k], f"silo.size[{k}]")
+        object.__setattr__(self, "size", tuple(size))
+
+    def bounds(self):
+        return np.zeros(2), np.array(self.size)
+
+    @property
+    def area(self):
+        return float(self.size[0] * self.size[1])
+
+    def contains(self, points, tol=None):
+        p = _points(points, 2)
+        tol = self._tol(tol)
+        return np.all((p >= -tol) & (p <= np.array(self.size) + tol), axis=1)
+
+    def contains_ball(self, center, radius):
+        c = np.asarray(center, dtype=float)
+        return self.contains_box(c - radius, c + radius)
+
+    def contains_box(self, lower, upper):
+        return bool(self.contains([lower, upper]).all())
+
+    def params(self):
+        return {"shape": self.kind, "size": list(self.size)}
+
+    def boundary_loops(self, h):
+        return [_polyline(_rectangle_vertices(np.zeros(2), np.array(self.size)), h)]
+
+
+@dataclass(frozen=True)
+class Disk(Silo):
+    """The disk |x − center| < radius: a cylindrical silo."""
+
+    radius: float = 1.0
+    center: tuple = (0.0, 0.0)
+    kind: ClassVar[str] = "disk"
+    dim: ClassVar[int] = 2
+
+    def __post_init__(self):
+        _positive(self.radius, "silo.radius")
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+
+    def bounds(self):
+        c = np.array(self.center)
+        return c - self.radius, c + self.radius
+
+    @property
+    def area(self):
+        return float(np.pi * self.radius**2)
+
+    def contains(self, points, tol=None):
+        r = np.linalg.norm(_points(points, 2) - np.array(self.center), axis=1)
+        return r <= self.radius + self._tol(tol)
+
+    def contains_ball(self, center, radius):
+        d = np.linalg.norm(np.asarray(center, dtype=float) - np.array(self.center))
+        return bool(d + radius <= self.radius + self._tol(None))
+
+    def contains_box(self, lower, upper):
+        return bool(self.contains(_rectangle_vertices(lower, upper)).all())
+
+    def params(self):
+        return {"shape": self.kind, "radius": float(self.radius), "center": list(self.center)}
+
+    def boundary_loops(self, h):
+        return [_circle(np.array(self.center), self.radius, h)]
+
+
+@dataclass(frozen=True)
+class Ellipse(Silo):
+    """The ellipse ((x − cx)/a)² + ((y − cy)/b)² < 1 with axes along x and y."""
+
+    semi_axes: tuple = (1.0, 0.5)
+    center: tuple = (0.0, 0.0)
+    kind: ClassVar[str] = "ellipse"
+    dim: ClassVar[int] = 2
+
+    def __post_init__(self):
+        axes = _as_point(self.semi_axes, 2, "silo.semi_axes")
+        for k in range(2):
+            _positive(axes[k], f"silo.semi_axes[{k}]")
+        object.__setattr__(self, "semi_axes", tuple(axes))
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+
+    def bounds(self):
+        c, ab = np.array(self.center), np.array(self.semi_axes)
+        return c - ab, c + ab
+
+    @property
+    def area(self):
+        return float(np.pi * self.semi_axes[0] * self.semi_axes[1])
+
+    def contains(self, points, tol=None):
+        sd = geometry.ellipse_signed_distance(_points(points, 2), np.array(self.center), np.array(self.semi_axes))
+        return sd <= self._tol(tol)
+
+    def contains_ball(self, center, radius):
+        sd = geometry.ellipse_signed_distance(
+            np.asarray(center, dtype=float).reshape(1, 2), np.array(self.center), np.array(self.semi_axes)
+        )[0]
+        return bool(sd <= -radius + self._tol(None))
+
+    def contains_box(self, lower, upper):
+        return bool(self.contains(_rectangle_vertices(lower, upper)).all())
+
+    def params(self):
+        return {"shape": self.kind, "semi_axes": list(self.semi_axes), "center": list(self.center)}
+
+    def boundary_loops(self, h):
+        return [_ellipse(np.array(self.center), np.array(self.semi_axes), h)]
+
+
+@dataclass(frozen=True)
+class Annulus(Silo):
+    """The annulus inner_radius < |x − center| < radius: a silo with a central column."""
+
+    radius: float = 1.0
+    inner_radius: float = 0.25
+    center: tuple = (0.0, 0.0)
+    kind: ClassVar[str] = "annulus"
+    dim: ClassVar[int] = 2
+
+    def __post_init__(self):
+        _positive(self.radius, "silo.radius")
+        _positive(self.inner_radius, "silo.inner_radius")
+        if self.inner_radius >= self.radius:
+            raise CaseError(
+                "silo.inner_radius", f"must be smaller than silo.radius = {self.radius} (got {self.inner_radius})"
+            )
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+
+    def bounds(self):
+        c = np.array(self.center)
+        return c - self.radius, c + self.radius
+
+    @property
+    def area(self):
+        return float(np.pi * (self.radius**2 - self.inner_radius**2))
+
+    def contains(self, points, tol=None):
+        r = np.linalg.norm(_points(points, 2) - np.array(self.center), axis=1)
+        tol = self._tol(tol)
+        return (r <= self.radius + tol) & (r >= self.inner_radius - tol)
+
+    def contains_ball(self, center, radius):
+        d = np.linalg.norm(np.asarray(center, dtype=float) - np.array(self.center))
+        tol = self._tol(None)
+        return bool(d + radius <= self.radius + tol and d - radius >= self.inner_radius - tol)
+
+    def contains_box(self, lower, upper):
+        lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+        if not self.contains(_rectangle_vertices(lower, upper)).all():
+            return False
+        # The box must also keep clear of the central column: its nearest point to
+        # the centre is at least inner_radius away.
+        nearest = np.clip(np.array(self.center), lower, upper)
+        return bool(np.linalg.norm(nearest - np.array(self.center)) >= self.inner_radius - self._tol(None))
+
+    def params(self):
+        return {
+            "shape": self.kind,
+            "radius": float(self.radius),
+            "inner_radius": float(self.inner_radius),
+            "center": list(self.center),
+        }
+
+    def boundary_loops(self, h):
+        c = np.array(self.center)
+        return [_circle(c, self.radius, h), _circle(c, self.inner_radius, h)[::-1]]
+
+    def hole_points(self):
+        return np.array([self.center])
+
+
+@dataclass(frozen=True)
+class Polygon(Silo):
+    """A simple polygon given by its vertices (either orientation)."""
+
+    vertices: tuple = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
+    kind: ClassVar[str] = "polygon"
+    dim: ClassVar[int] = 2
+
+    def __post_init__(self):
+        try:
+            verts = np.asarray(self.vertices, dtype=float)
+        except (TypeError, ValueError):
+            raise CaseError("silo.vertices", "must be a list of [x, y] pairs") from None
+        if verts.ndim != 2 or verts.shape[1] != 2 or len(verts) < 3 or not np.all(np.isfinite(verts)):
+            raise CaseError("silo.vertices", f"must be a list of at least three [x, y] pairs (got {self.vertices!r})")
+        if not geometry.polygon_is_simple(verts):
+            raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
+        if geometry.polygon_area(verts) < 0:
+            verts = verts[::-1]
+        object.__setattr__(self, "vertices", tuple(map(tuple, verts)))
+
+    @property
+    def _verts(self):
+        return np.array(self.vertices)
+
+    def bounds(self):
+        return self._verts.min(axis=0), self._verts.max(axis=0)
+
+    @property
+    def area(self):
+        return float(geometry.polygon_area(self._verts))
+
+    def contains(self, points, tol=None):
+        return geometry.points_in_polygon(_points(points, 2), self._verts, tol=self._tol(tol))
+
+    def contains_ball(self, center, radius):
+        return bool(geometry.ball_in_polygon(np.asarray(center, dtype=float), radius, self._verts, tol=self._tol(None)))
+
+    def contains_box(self, lower, upper):
+        return bool(
+            geometry.box_in_polygon(
+                np.asarray(lower, dtype=float), np.asarray(upper, dtype=float), self._verts, tol=self._tol(None)
+            )
+        )
+
+    def params(self):
+        return {"shape": self.kind, "vertices": [list(v) for v in self.vertices]}
+
+    def boundary_loops(self, h):
+        return [_polyline(self._verts, h)]
+
+
+@dataclass(frozen=True)
+class LShape(Polygon):
+    """The L-shaped silo (0, size)² minus its upper-right quarter [size/2, size]²."""
+
+    size: float = 1.0
+    vertices: tuple = field(init=False, default=())
+    kind: ClassVar[str] = "lshape"
+    grid_aligned: ClassVar[bool] = True
+
+    def __post_init__(self):
+        s = _positive(self.size, "silo.size")
+        verts = ((0, 0), (s, 0), (s, s / 2), (s / 2, s / 2), (s / 2, s), (0, s))
+        object.__setattr__(self, "vertices", verts)
+        super().__post_init__()
+
+    def params(self):
+        return {"shape": self.kind, "size": float(self.size)}
+
+
+SILO_KINDS = {cls.kind: cls for cls in (Interval, Rectangle, Disk, Ellipse, Annulus, Polygon, LShape)}
+
+
+def _rectangle_vertices(lower, upper):
+    (x0, y0), (x1, y1) = lower, upper
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
+
+
+def _polyline(vertices, h):
+    """Closed loop through `vertices`, each edge cut into pieces no longer than h."""
+    pieces = []
+    for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / h - 1e-9)))
+        pieces.append(a + np.outer(np.arange(n) / n, b - a))
+    return np.concatenate(pieces)
+
+
+def _circle(center, radius, h):
+    n = max(8, int(np.ceil(2 * np.pi * radius / h)))
+    theta = 2 * np.pi * np.arange(n) / n
+    return center + radius * np.column_stack([np.cos(theta), np.sin(theta)])
+
+
+def _ellipse(center, semi_axes, h):
+    """Vertices on the ellipse equally spaced in arc length, at most about h apart."""
+    fine = 2 * np.pi * np.arange(64 * 1024 + 1) / (64 * 1024)
+    a, b = semi_axes
+    speed = np.hypot(a * np.sin(fine), b * np.cos(fine))
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(fine))])
+    n = max(8, int(np.ceil(arc[-1] / h)))
+    theta = np.interp(arc[-1] * np.arange(n) / n, arc, fine)
+    return center + np.column_stack([a * np.cos(theta), b * np.sin(theta)])

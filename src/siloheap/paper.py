@@ -1,0 +1,187 @@
+"""The paper's experiments (SPEC §6), each a function that computes and saves its figure.
+
+``make_paper(out)`` runs them all (the ``siloheap paper`` command); ``quick=True``
+uses coarse grids, for tests. α = β = γ = 1 throughout, as in the paper.
+
+References
+----------
+Finzi Vita, "A numerical study of a two-layer model for the growth of granular
+matter in a silo", MASCOT 2015, §5.
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from .case import Case
+from .domains import Interval
+from .evolution import EvolutionOptions, evolve
+from .exact import example1, similarity_1d
+from .material import Material
+from .similarity import similarity
+from .sources import Box, Point
+
+__all__ = [
+    "make_paper",
+    "FIGURES",
+    "figure_example1",
+    "figure_growing_heaps_1d",
+    "figure_small_source",
+    "write_table1",
+    "table1_markdown",
+]
+
+#: The three supports of the 1D growing-heap figure: (label, [(lower, upper, intensity), ...]).
+SUPPORTS_1D = (
+    ("(a) f = 1 on [0.45, 0.55]", ((0.45, 0.55, 1.0),)),
+    ("(b) f = 1 on [0.9, 1]", ((0.9, 1.0, 1.0),)),
+    ("(c) f = 1 on [0.25, 0.35], 0.5 on [0.65, 0.75]", ((0.25, 0.35, 1.0), (0.65, 0.75, 0.5))),
+)
+#: Times at which the growing heaps are drawn.
+GROWTH_TIMES_1D = (1.0, 2.0, 4.0, 8.0, 16.0)
+
+
+def _plt():
+    from . import plotting
+
+    return plotting
+
+
+def figure_example1(out, quick=False):
+    """Example 1: f = δ at 1/2 on (0, 1); the closed form against the finite elements."""
+    plotting = _plt()
+    h = 0.05 if quick else 0.01
+    case = Case(silo=Interval(1.0), source=[Point([0.5], 1.0)], h=h)
+    fe = similarity(case, "fe")
+    x = np.linspace(0.0, 1.0, 801)
+    U, V = example1(x, 1.0, Material())
+    fig = plotting.figure(figsize=(9, 3.6))
+    ax_u, ax_v = fig.subplots(1, 2)
+    ax_u.plot(x, U, "k-", label="exact")
+    ax_u.plot(fe.points[:, 0], fe.U, "o", ms=3, label=f"P1, h = {h:g}")
+    ax_v.plot(x, V, "k-", label="exact")
+    mid = fe.points[fe.cells, 0].mean(axis=1)
+    ax_v.plot(mid, fe.V_cells, "s", ms=3, label="P0 at midpoints")
+    for ax, name in ((ax_u, "U"), (ax_v, "V")):
+        ax.set_xlabel("x")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("Example 1: point source at x = 1/2")
+    path = Path(out) / "fig_example1.png"
+    plotting.save(fig, path)
+    return [path]
+
+
+def figure_growing_heaps_1d(out, quick=False):
+    """Growing heaps at successive times, the similarity profile dotted, for three supports."""
+    plotting = _plt()
+    h = 0.02 if quick else 0.005
+    fig = plotting.figure(figsize=(14, 3.8))
+    axes = fig.subplots(1, 3)
+    for ax, (label, terms) in zip(axes, SUPPORTS_1D):
+        source = [Box([a], [b], f) for a, b, f in terms]
+        options = EvolutionOptions(snapshots=GROWTH_TIMES_1D, t_max=GROWTH_TIMES_1D[-1])
+        case = Case(silo=Interval(1.0), source=source, h=h, evolution=options)
+        run = evolve(case)
+        x = run.points[:, 0]
+        U, _, c = similarity_1d(case.source, 1.0, case.material, x)
+        for t, u in zip(run.snapshot_t, run.snapshot_u):
+            ax.plot(x, u, lw=1.2, label=f"t = {t:g}")
+        last = run.snapshot_u[-1]
+        ax.plot(x, U + (last.mean() - U.mean()), "k:", lw=1.6, label="U + const")
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("x")
+        ax.set_ylabel("u")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    path = Path(out) / "fig_growing_heaps_1d.png"
+    plotting.save(fig, path)
+    return [path]
+
+
+def figure_small_source(out, quick=False):
+    """A small central source: U tends to Example 1's as the support shrinks; V (per unit mass) has a dip over it."""
+    plotting = _plt()
+    mat = Material()
+    x = np.linspace(0.0, 1.0, 401 if quick else 4001)
+    fig = plotting.figure(figsize=(9, 3.6))
+    ax_u, ax_v = fig.subplots(1, 2)
+    for half in (0.1, 0.05, 0.02, 0.005):
+        case = Case(silo=Interval(1.0), source=[Box([0.5 - half], [0.5 + half], 0.1)], h=0.01)
+        mass = 0.1 * 2 * half
+        U, V, _ = similarity_1d(case.source, 1.0, mat, x)
+        ax_u.plot(x, U, label=f"support width {2 * half:g}")
+        ax_v.plot(x, V / mass, label=f"support width {2 * half:g}")
+    U1, V1 = example1(x, 1.0, mat)
+    ax_u.plot(x, U1, "k:", lw=1.8, label="Example 1 (point)")
+    ax_v.plot(x, V1, "k:", lw=1.8, label="Example 1 (point)")
+    ax_u.set_ylabel("U")
+    ax_v.set_ylabel("V / mass")
+    for ax in (ax_u, ax_v):
+        ax.set_xlabel("x")
+        ax.grid(alpha=0.3)
+    ax_v.legend(fontsize=7)
+    fig.suptitle("Small central source of intensity 0.1: standing and rolling layers")
+    path = Path(out) / "fig_small_source.png"
+    plotting.save(fig, path)
+    return [path]
+
+
+def table1_markdown(table):
+    """The convergence table as Markdown, with the observed orders and how V is compared."""
+    lines = [
+        "| h | ‖U − u^e‖∞ | ‖U − u^d‖∞ | ‖V − v^e‖∞ | ‖V − v^d‖∞ | t_stop | steps |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in table["rows"]:
+        lines.append(
+            f"| {row['h']:g} | {row['U_fe']:.2e} | {row['U_fd']:.2e} | {row['V_fe']:.2e} | {row['V_fd']:.2e} "
+            f"| {row['t_stop']:.2f} | {row['steps']} |"
+        )
+    orders = table["orders"]
+    cells = []
+    for key in ("U_fe", "U_fd", "V_fe", "V_fd"):
+        if orders.get(key):
+            pair = ", ".join(f"{p:.2f}" for p in orders[key]["pairwise"])
+            cells.append(f"{pair} (fit {orders[key]['fitted']:.2f})")
+        else:
+            cells.append("— (exact to round-off)")
+    lines.append(f"| order | {' | '.join(cells)} | | |")
+    lines.append("")
+    lines.append(
+        f"f = 0.1 on [0.45, 0.55], α = β = γ = 1, Ω = (0, 1); stopping tol = {table['tol']:g}. {table['comparison']}."
+    )
+    return "\n".join(lines)
+
+
+def write_table1(out, quick=False):
+    """The convergence table as Markdown and CSV."""
+    from .compare import TABLE1_H, table1
+
+    hs = (0.025, 0.0125) if quick else TABLE1_H
+    table = table1(hs)
+    md = Path(out) / "table1.md"
+    md.write_text(table1_markdown(table) + "\n", encoding="utf-8")
+    path_csv = Path(out) / "table1.csv"
+    with open(path_csv, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["h", "U_fe", "U_fd", "V_fe", "V_fd", "t_stop", "steps"])
+        for row in table["rows"]:
+            writer.writerow([row[k] for k in ("h", "U_fe", "U_fd", "V_fe", "V_fd", "t_stop", "steps")])
+    return [md, path_csv]
+
+
+#: Every experiment of ``siloheap paper``, in order.
+FIGURES = (figure_example1, figure_growing_heaps_1d, figure_small_source, write_table1)
+
+
+def make_paper(out, quick=False):
+    """Run every experiment of the paper and write its files into ``out``; return their paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for make in FIGURES:
+        paths.extend(make(out, quick=quick))
+    return paths

@@ -1,0 +1,525 @@
+"""Pouring sources f(x) (or f(x, t)) ≥ 0: the inlets above the silo.
+
+A :class:`Source` is a sum of terms — boxes, balls (optionally moving along a path),
+Dirac point sources, a uniform rain, and user functions. Every term knows how to
+integrate itself exactly (or, for user functions, by quadrature) against what each
+method needs:
+
+* the exact 1D solution: the cumulative mass F(x) = ∫_0^x f and its breakpoints;
+* the exact radial solution: the mass inside a disk about the silo's centre;
+* the finite-difference evolution: the mass in each control volume (a rectangle);
+* the finite elements: the P1 load vector ∫ f φ_i.
+
+References
+----------
+SPEC §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import geometry
+from .errors import CaseError
+
+__all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
+
+#: Gauss–Legendre points per axis used to integrate user functions over a cell or
+#: an element (exact for polynomials of degree 2·n − 1).
+FUNCTION_GAUSS_POINTS = 4
+#: Levels of subdivision of the elements cut by the edge of a ball or a box when the
+#: load vector is integrated (SPEC §4: the quadrature error must sit well below the
+#: mesh error; it falls like 4^-levels relative to h²).
+CLIP_LEVELS = 4
+
+
+def _number(value, key, positive=True):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise CaseError(key, f"must be a finite number (got {value!r})")
+    if positive and value <= 0:
+        raise CaseError(key, f"must be positive (got {value!r})")
+    return float(value)
+
+
+def _vector(value, dim, key):
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise CaseError(key, f"must be a list of {dim} numbers (got {value!r})") from None
+    if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
+        raise CaseError(key, f"must be a list of {dim} finite numbers (got {value!r})")
+    return arr
+
+
+def _block(bounds, lower, upper):
+    """Index ranges of the cells meeting the closed box [lower, upper], per axis.
+
+    `bounds` is [(lo_x, hi_x), (lo_y, hi_y)] with sorted cell edges. Returns a tuple
+    of slices (rows, columns) in the (Ny, Nx) layout of the grid arrays.
+    """
+    slices = []
+    for axis, (lo, hi) in enumerate(bounds):
+        if axis < len(lower):
+            start = int(np.searchsorted(hi, lower[axis], side="left"))
+            stop = int(np.searchsorted(lo, upper[axis], side="right"))
+        else:
+            start, stop = 0, len(lo)
+        slices.append(slice(start, max(start, stop)))
+    return slices[1], slices[0]
+
+
+def _overlap(lo, hi, a, b):
+    return np.clip(np.minimum(hi, b) - np.maximum(lo, a), 0.0, None)
+
+
+def _simplices(mesh):
+    """Vertex coordinates of the mesh's elements, shape (m, d + 1, d)."""
+    return mesh.p.T[mesh.t.T]
+
+
+def _barycentric(simplex, x):
+    """Barycentric coordinates of points x (k, d) in simplices (k, d + 1, d)."""
+    edges = simplex[:, 1:] - simplex[:, :1]
+    lam = np.linalg.solve(np.swapaxes(edges, 1, 2), (x - simplex[:, 0])[..., None])[..., 0]
+    return np.column_stack([1.0 - lam.sum(axis=1), lam])
+
+
+def _interval_load(mesh, a, b, intensity):
+    """Exact P1 load of intensity · 1_[a, b] on a 1D mesh."""
+    x = _simplices(mesh)[:, :, 0]
+    lo, hi = x.min(axis=1), x.max(axis=1)
+    length = _overlap(lo, hi, a, b)
+    mid = 0.5 * (np.maximum(lo, a) + np.minimum(hi, b))
+    lam_hi = (mid - x[:, 0]) / (x[:, 1] - x[:, 0])
+    local = intensity * length[:, None] * np.column_stack([1.0 - lam_hi, lam_hi])
+    return np.bincount(mesh.t.T.ravel(), local.ravel(), minlength=mesh.p.shape[1])
+
+
+def _clipped_load(mesh, level_set, classify, lower, upper, intensity):
+    """P1 load of intensity · 1_R for a region R inside the box [lower, upper] (2D)."""
+    simplex = _simplices(mesh)
+    smin, smax = simplex.min(axis=1), simplex.max(axis=1)
+    near = np.all((smax >= lower) & (smin <= upper), axis=1)
+    local = geometry.clipped_triangle_moments(simplex[near], level_set, levels=CLIP_LEVELS, classify=classify)
+    return np.bincount(mesh.t.T[near].ravel(), intensity * local.ravel(), minlength=mesh.p.shape[1])
+
+
+class _Term:
+    """One term of a source. Subclasses implement the integrals listed in the module."""
+
+    kind = ""
+    time_dependent = False
+
+    def validate(self, silo, key):
+        """Raise CaseError unless the term fits the silo (dimension, inside it)."""
+
+    def breakpoints(self):
+        """Abscissae where a 1D term is not smooth, shape (k,)."""
+        return np.zeros(0)
+
+    def cumulative(self, x):
+        """F(x) = ∫_0^x f for a 1D term, x shape (n,)."""
+        raise NotImplementedError
+
+    def radial_mass(self, r, center):
+        """∫ f over the disk B(center, r), r shape (n,); only for radially symmetric terms."""
+        raise CaseError("source", f"a {self.kind} term is not radially symmetric about the silo's centre")
+
+    def cell_masses(self, bounds, t=0.0):
+        """Mass of the term in each cell of a tensor grid.
+
+        Parameters
+        ----------
+        bounds : list of (lo, hi)
+            Cell edges per axis (x first), each an ndarray of shape (N_axis,).
+        t : float
+            Time (for time-dependent terms).
+
+        Returns
+        -------
+        block : tuple of slice
+            (rows, columns) of the cells the term meets.
+        masses : ndarray, shape (rows, columns)
+            ∫ f over each of those cells.
+        """
+        raise NotImplementedError
+
+    def load(self, mesh, silo):
+        """P1 load vector ∫ f φ_i, shape (n_nodes,), on a scikit-fem mesh."""
+        raise NotImplementedError
+
+
+@dataclass
+class Box(_Term):
+    """intensity on the box [lower, upper] (an interval in 1D)."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    intensity: float
+    kind = "box"
+
+    def validate(self, silo, key):
+        self.lower = _vector(self.lower, silo.dim, f"{key}.lower")
+        self.upper = _vector(self.upper, silo.dim, f"{key}.upper")
+        self.intensity = _number(self.intensity, f"{key}.intensity")
+        if np.any(self.upper <= self.lower):
+            raise CaseError(f"{key}.upper", f"must exceed lower in every coordinate (got {self.lower} to {self.upper})")
+        if not silo.contains_box(self.lower, self.upper):
+            raise CaseError(key, f"the box {self.lower.tolist()}–{self.upper.tolist()} is not inside the silo")
+
+    def breakpoints(self):
+        return np.array([self.lower[0], self.upper[0]])
+
+    def cumulative(self, x):
+        return self.intensity * _overlap(0.0 * x, x, self.lower[0], self.upper[0])
+
+    def cell_masses(self, bounds, t=0.0):
+        block = _block(bounds, self.lower, self.upper)
+        masses = self.intensity * np.ones((1, 1))
+        for axis in range(len(self.lower)):
+            lo, hi = bounds[axis]
+            part = _overlap(lo[block[1 - axis]], hi[block[1 - axis]], self.lower[axis], self.upper[axis])
+            masses = masses * (part[None, :] if axis == 0 else part[:, None])
+        return block, masses
+
+    def load(self, mesh, silo):
+        if silo.dim == 1:
+            return _interval_load(mesh, self.lower[0], self.upper[0], self.intensity)
+        return _clipped_load(
+            mesh,
+            geometry.box_level_set(self.lower, self.upper),
+            geometry.box_classify(self.lower, self.upper),
+            self.lower,
+            self.upper,
+            self.intensity,
+        )
+
+
+@dataclass
+class Ball(_Term):
+    """intensity on the ball |x − center| ≤ radius; optionally moving along a path.
+
+    A ``path`` is a list of rows [t, x] (1D) or [t, x, y] (2D): the centre moves
+    linearly between successive rows and stays at the first (last) centre before
+    (after) them.
+    """
+
+    center: np.ndarray
+    radius: float
+    intensity: float
+    path: np.ndarray | None = None
+    kind = "ball"
+
+    @property
+    def time_dependent(self):
+        return self.path is not None
+
+    def validate(self, silo, key):
+        self.radius = _number(self.radius, f"{key}.radius")
+        self.intensity = _number(self.intensity, f"{key}.intensity")
+        if self.path is None:
+            self.center = _vector(self.center, silo.dim, f"{key}.center")
+            if not silo.contains_ball(self.center, self.radius):
+                raise CaseError(
+                    key, f"the ball of radius {self.radius} at {self.center.tolist()} is not inside the silo"
+                )
+            return
+        if self.center is not None:
+            raise CaseError(f"{key}.center", "give either center or path, not both")
+        try:
+            path = np.asarray(self.path, dtype=float)
+        except (TypeError, ValueError):
+            raise CaseError(f"{key}.path", "must be a list of rows [t, x(, y)]") from None
+        if path.ndim != 2 or path.shape[1] != 1 + silo.dim or len(path) < 2 or not np.all(np.isfinite(path)):
+            raise CaseError(f"{key}.path", f"must be at least two rows [t, {'x' if silo.dim == 1 else 'x, y'}]")
+        if np.any(np.diff(path[:, 0]) <= 0):
+            raise CaseError(f"{key}.path", "the times must increase strictly")
+        self.path = path
+        # The ball must stay inside along the whole path: check it at points no
+        # further apart than a tenth of the radius.
+        for a, b in zip(path[:-1, 1:], path[1:, 1:]):
+            n = max(1, int(np.ceil(10 * np.linalg.norm(b - a) / self.radius)))
+            for s in np.linspace(0.0, 1.0, n + 1):
+                c = (1 - s) * a + s * b
+                if not silo.contains_ball(c, self.radius):
+                    raise CaseError(f"{key}.path", f"the ball leaves the silo near the centre {c.round(6).tolist()}")
+
+    def center_at(self, t):
+        """The centre at time t, shape (d,)."""
+        if self.path is None:
+            return self.center
+        return np.array([np.interp(t, self.path[:, 0], self.path[:, 1 + k]) for k in range(self.path.shape[1] - 1)])
+
+    def breakpoints(self):
+        return np.array([self.center[0] - self.radius, self.center[0] + self.radius])
+
+    def cumulative(self, x):
+        return self.intensity * _overlap(0.0 * x, x, self.center[0] - self.radius, self.center[0] + self.radius)
+
+    def radial_mass(self, r, center):
+        if self.path is not None or np.linalg.norm(self.center - center) > 0:
+            return super().radial_mass(r, center)
+        return self.intensity * np.pi * np.minimum(r, self.radius) ** 2
+
+    def cell_masses(self, bounds, t=0.0):
+        c = self.center_at(t)
+        block = _block(bounds, c - self.radius, c + self.radius)
+        (xlo, xhi) = bounds[0]
+        rows, cols = block
+        if len(c) == 1:
+            masses = self.intensity * _overlap(xlo[cols], xhi[cols], c[0] - self.radius, c[0] + self.radius)[None, :]
+        else:
+            (ylo, yhi) = bounds[1]
+            masses = self.intensity * geometry.disk_rectangle_area(
+                c, self.radius, xlo[cols][None, :], xhi[cols][None, :], ylo[rows][:, None], yhi[rows][:, None]
+            )
+        return block, masses
+
+    def load(self, mesh, silo):
+        if silo.dim == 1:
+            return _interval_load(mesh, self.center[0] - self.radius, self.center[0] + self.radius, self.intensity)
+        return _clipped_load(
+            mesh,
+            geometry.ball_level_set(self.center, self.radius),
+            geometry.ball_classify(self.center, self.radius),
+            self.center - self.radius,
+            self.center + self.radius,
+            self.intensity,
+        )
+
+
+@dataclass
+class Point(_Term):
+    """A Dirac source: mass per unit time poured at the point ``at``."""
+
+    at: np.ndarray
+    mass: float
+    kind = "point"
+
+    def validate(self, silo, key):
+        self.at = _vector(self.at, silo.dim, f"{key}.at")
+        self.mass = _number(self.mass, f"{key}.mass")
+        if not silo.contains(self.at[None, :])[0]:
+            raise CaseError(f"{key}.at", f"the point {self.at.tolist()} is not inside the silo")
+
+    def breakpoints(self):
+        return self.at[:1].copy()
+
+    def cumulative(self, x):
+        return self.mass * (x >= self.at[0])
+
+    def radial_mass(self, r, center):
+        if np.linalg.norm(self.at - center) > 0:
+            return super().radial_mass(r, center)
+        return self.mass * (np.asarray(r) > 0)
+
+    def cell_masses(self, bounds, t=0.0):
+        # The mass goes into the control volume that contains the point; a point on
+        # the face between two (or four) volumes is shared equally.
+        block = _block(bounds, self.at, self.at)
+        masses = self.mass * np.ones((1, 1))
+        for axis in range(len(self.at)):
+            lo, hi = bounds[axis]
+            sl = block[1 - axis]
+            share = ((lo[sl] <= self.at[axis]) & (hi[sl] >= self.at[axis])).astype(float)
+            share /= share.sum()
+            masses = masses * (share[None, :] if axis == 0 else share[:, None])
+        return block, masses
+
+    def load(self, mesh, silo):
+        # SPEC §4.5: a Dirac enters the load vector as the basis functions at the point.
+        finder = mesh.element_finder()
+        element = np.atleast_1d(finder(*self.at[:, None]))
+        if element.size == 0 or element[0] < 0:
+            raise CaseError("source", f"the point source at {self.at.tolist()} lies outside the mesh")
+        simplex = _simplices(mesh)[element[:1]]
+        lam = _barycentric(simplex, self.at[None, :])[0]
+        return np.bincount(mesh.t[:, element[0]], self.mass * lam, minlength=mesh.p.shape[1])
+
+
+@dataclass
+class Uniform(_Term):
+    """A uniform rain of the given intensity over the whole silo."""
+
+    intensity: float
+    kind = "uniform"
+
+    def validate(self, silo, key):
+        self.intensity = _number(self.intensity, f"{key}.intensity")
+
+    def cumulative(self, x):
+        return self.intensity * np.asarray(x, dtype=float)
+
+    def radial_mass(self, r, center):
+        return self.intensity * np.pi * np.asarray(r) ** 2
+
+    def cell_masses(self, bounds, t=0.0):
+        (xlo, xhi) = bounds[0]
+        masses = self.intensity * (xhi - xlo)[None, :]
+        if len(bounds) > 1:
+            (ylo, yhi) = bounds[1]
+            masses = masses * (yhi - ylo)[:, None]
+        return (slice(None), slice(None)), masses
+
+    def load(self, mesh, silo):
+        simplex = _simplices(mesh)
+        edges = simplex[:, 1:] - simplex[:, :1]
+        measure = np.abs(np.linalg.det(edges)) / np.prod(np.arange(1, silo.dim + 1))
+        nv = silo.dim + 1
+        return np.bincount(mesh.t.T.ravel(), np.repeat(self.intensity * measure / nv, nv), minlength=mesh.p.shape[1])
+
+
+@dataclass
+class Function(_Term):
+    """A user function f(x) ≥ 0, or f(x, t) when ``time_dependent``.
+
+    ``func`` takes points of shape (n, d) (and a time) and returns (n,) values.
+    It is integrated by Gauss–Legendre quadrature: ``FUNCTION_GAUSS_POINTS`` points
+    per axis on each cell or element, so it should be smooth there. Optional
+    ``breakpoints`` (1D) tell the exact 1D solution where f jumps.
+    """
+
+    func: object
+    time_dependent: bool = False
+    points_1d: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    dim: int = 0
+    kind = "function"
+
+    def validate(self, silo, key):
+        if not callable(self.func):
+            raise CaseError(key, "func must be callable")
+        lower, upper = silo.bounds()
+        probe = lower + (upper - lower) * np.linspace(0.05, 0.95, 7)[:, None]
+        self.dim = silo.dim
+        values = self(probe, 0.0)
+        if values.shape != (len(probe),):
+            raise CaseError(key, f"func must return one value per point, shape (n,) (got {values.shape})")
+        self.points_1d = np.asarray(self.points_1d, dtype=float).reshape(-1)
+
+    def __call__(self, x, t=0.0):
+        values = np.asarray(self.func(x, t) if self.time_dependent else self.func(x), dtype=float)
+        if values.ndim == 1 and values.size and not (np.all(np.isfinite(values)) and values.min() >= 0):
+            raise CaseError("source", "the source function must return finite values ≥ 0")
+        return values
+
+    def breakpoints(self):
+        return self.points_1d
+
+    def cumulative(self, x):
+        x = np.asarray(x, dtype=float)
+        knots = np.unique(np.concatenate([[0.0], x, self.points_1d[self.points_1d > 0]]))
+        nodes, weights = np.polynomial.legendre.leggauss(4 * FUNCTION_GAUSS_POINTS)
+        a, b = knots[:-1], knots[1:]
+        q = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * nodes[None, :]
+        pieces = (0.5 * (b - a)[:, None] * weights * self(q.reshape(-1, 1)).reshape(q.shape)).sum(axis=1)
+        total = np.concatenate([[0.0], np.cumsum(pieces)])
+        return total[np.searchsorted(knots, x)]
+
+    def cell_masses(self, bounds, t=0.0):
+        nodes, weights = np.polynomial.legendre.leggauss(FUNCTION_GAUSS_POINTS)
+        q, w = [], []
+        for lo, hi in bounds[: self.dim]:
+            q.append(0.5 * (lo + hi)[:, None] + 0.5 * (hi - lo)[:, None] * nodes)
+            w.append(0.5 * (hi - lo)[:, None] * weights)
+        if self.dim == 1:
+            values = self(q[0].reshape(-1, 1), t).reshape(q[0].shape)
+            return (slice(None), slice(None)), (w[0] * values).sum(axis=1)[None, :]
+        X = np.broadcast_to(q[0][None, :, None, :], (len(q[1]), len(q[0]), len(nodes), len(nodes)))
+        Y = np.broadcast_to(q[1][:, None, :, None], X.shape)
+        values = self(np.column_stack([X.ravel(), Y.ravel()]), t).reshape(X.shape)
+        return (slice(None), slice(None)), np.einsum("jiab,ja,ib->ji", values, w[1], w[0])
+
+    def load(self, mesh, silo):
+        simplex = _simplices(mesh)
+        dim = silo.dim
+        if dim == 1:
+            nodes, weights = np.polynomial.legendre.leggauss(FUNCTION_GAUSS_POINTS)
+            lam = np.column_stack([0.5 * (1 - nodes), 0.5 * (1 + nodes)])
+            w = 0.5 * weights
+        else:
+            lam, w = _triangle_rule(FUNCTION_GAUSS_POINTS)
+        edges = simplex[:, 1:] - simplex[:, :1]
+        measure = np.abs(np.linalg.det(edges)) / (1 if dim == 1 else 2)
+        x = np.einsum("qv,mvd->mqd", lam, simplex)
+        values = self(x.reshape(-1, dim), 0.0).reshape(x.shape[:2])
+        local = measure[:, None] * np.einsum("mq,q,qv->mv", values, w, lam)
+        return np.bincount(mesh.t.T.ravel(), local.ravel(), minlength=mesh.p.shape[1])
+
+
+def _triangle_rule(n):
+    """Collapsed Gauss (Duffy) rule on the reference triangle with n² points.
+
+    Returns barycentric coordinates (n², 3) and weights (n²,) summing to 1.
+    """
+    g, w = np.polynomial.legendre.leggauss(n)
+    s, ws = 0.5 * (g + 1), 0.5 * w
+    a, b = np.meshgrid(s, s, indexing="ij")
+    wa, wb = np.meshgrid(ws, ws, indexing="ij")
+    x, y = a.ravel(), (b * (1 - a)).ravel()
+    weights = (wa * wb * (1 - a)).ravel() * 2.0
+    return np.column_stack([1 - x - y, x, y]), weights
+
+
+SOURCE_KINDS = {cls.kind: cls for cls in (Box, Ball, Point, Uniform)}
+
+
+class Source:
+    """The pouring intensity f: a sum of terms.
+
+    Parameters
+    ----------
+    terms : list
+        :class:`Box`, :class:`Ball`, :class:`Point`, :class:`Uniform` or
+        :class:`Function` terms.
+    """
+
+    def __init__(self, terms):
+        self.terms = list(terms)
+
+    def __iter__(self):
+        return iter(self.terms)
+
+    def __len__(self):
+        return len(self.terms)
+
+    @property
+    def time_dependent(self):
+        """True when some term changes with time (a moving ball, a function of t)."""
+        return any(term.time_dependent for term in self.terms)
+
+    def validate(self, silo):
+        """Check every term against the silo; raise CaseError with the term's key."""
+        if not self.terms:
+            raise CaseError("source", "the source is zero: give at least one [[source]] term")
+        for k, term in enumerate(self.terms):
+            term.validate(silo, f"source[{k}]")
+
+    def breakpoints(self):
+        """Abscissae where the 1D source is not smooth, sorted, shape (k,)."""
+        pts = [term.breakpoints() for term in self.terms]
+        return np.unique(np.concatenate(pts)) if pts else np.zeros(0)
+
+    def cumulative(self, x):
+        """F(x) = ∫_0^x f for a 1D source, x shape (n,)."""
+        x = np.asarray(x, dtype=float)
+        return sum(term.cumulative(x) for term in self.terms)
+
+    def radial_mass(self, r, center):
+        """∫ f over the disk B(center, r) for a source radially symmetric about center."""
+        r = np.asarray(r, dtype=float)
+        return sum(term.radial_mass(r, np.asarray(center, dtype=float)) for term in self.terms)
+
+    def cell_masses(self, bounds, t=0.0, terms=None):
+        """∫ f over each cell of a tensor grid, shape (Ny, Nx) (Ny = 1 in 1D)."""
+        shape = (len(bounds[1][0]) if len(bounds) > 1 else 1, len(bounds[0][0]))
+        masses = np.zeros(shape)
+        for term in self.terms if terms is None else terms:
+            block, part = term.cell_masses(bounds, t)
+            masses[block] += part
+        return masses
+
+    def load(self, mesh, silo):
+        """P1 load vector ∫ f φ_i on a scikit-fem mesh, shape (n_nodes,)."""
+        if self.time_dependent:
+            raise CaseError("source", "a similarity solution needs a source that does not change with time")
+        return sum(term.load(mesh, silo) for term in self.terms)

@@ -1,0 +1,117 @@
+"""Sources: every integral a method needs is exact (or converges) and they agree with each other."""
+
+import numpy as np
+import pytest
+import skfem
+
+import siloheap as sh
+from siloheap.grid import Grid
+from siloheap.meshing import mesh_silo
+
+
+def _validated(terms, silo):
+    source = sh.Source(terms)
+    source.validate(silo)
+    return source
+
+
+def test_1d_integrals_agree():
+    """F(L), the cell masses and the P1 load all equal the poured mass: 0.1·0.1 + 0.05 + 0.2·1."""
+    silo = sh.Interval(1.0)
+    source = _validated([sh.Box([0.45], [0.55], 0.1), sh.Point([0.3], 0.05), sh.Uniform(0.2)], silo)
+    total = 0.01 + 0.05 + 0.2
+    assert source.cumulative(np.array([1.0]))[0] == pytest.approx(total, rel=1e-15)
+    grid = Grid(silo, 0.03125)
+    assert source.cell_masses(grid.bounds).sum() == pytest.approx(total, rel=1e-14)
+    mesh = mesh_silo(silo, 0.03125)
+    assert source.load(mesh, silo).sum() == pytest.approx(total, rel=1e-14)
+
+
+def test_point_on_a_face_is_shared():
+    """A point source on the face between two control volumes gives each half of its mass."""
+    silo = sh.Interval(1.0)
+    grid = Grid(silo, 0.1)
+    masses = _validated([sh.Point([0.55], 1.0)], silo).cell_masses(grid.bounds)[0]
+    np.testing.assert_allclose(masses[[5, 6]], [0.5, 0.5], rtol=1e-15)
+    assert masses.sum() == pytest.approx(1.0)
+    inside = _validated([sh.Point([0.52], 1.0)], silo).cell_masses(grid.bounds)[0]
+    assert inside[5] == 1.0 and inside.sum() == 1.0
+
+
+def test_2d_cell_masses_are_exact():
+    """Σ over the control volumes: ball π r² f, box area·f, point mass, uniform |Ω| f — to round-off."""
+    silo = sh.Rectangle((2.0, 1.0))
+    grid = Grid(silo, 0.05)
+    terms = [
+        sh.Ball([0.63, 0.41], 0.177, 2.0),
+        sh.Box([1.21, 0.3], [1.77, 0.62], 0.5),
+        sh.Point([1.5, 0.5], 0.3),
+        sh.Uniform(0.1),
+    ]
+    expected = [np.pi * 0.177**2 * 2.0, 0.56 * 0.32 * 0.5, 0.3, 0.2]
+    for term, value in zip(terms, expected):
+        masses = _validated([term], silo).cell_masses(grid.bounds)
+        assert masses.shape == grid.shape
+        assert masses.sum() == pytest.approx(value, rel=1e-13)
+        assert masses.min() >= 0
+
+
+def test_2d_fe_load_converges_for_a_ball():
+    """The P1 load of a ball sums to its mass up to O(h² 4^-levels) (subdivided, clipped elements)."""
+    silo = sh.Disk(1.0)
+    source = _validated([sh.Ball([0.2, -0.1], 0.3, 1.0)], silo)
+    errors = []
+    for h in (0.1, 0.05):
+        mesh = mesh_silo(silo, h)
+        errors.append(abs(source.load(mesh, silo).sum() - np.pi * 0.09) / (np.pi * 0.09))
+    assert errors[-1] < 1e-5  # measured 4e-7 at h = 0.05
+    # The first moment too: Σ_i b_i x_i = ∫ f x (P1 interpolation of x is exact).
+    mesh = mesh_silo(silo, 0.05)
+    b = source.load(mesh, silo)
+    assert (b @ mesh.p[0]) / b.sum() == pytest.approx(0.2, abs=1e-5)
+
+
+def test_point_load_is_the_basis_at_the_point():
+    mesh = skfem.MeshTri().refined(3)
+    silo = sh.Rectangle((1.0, 1.0))
+    p = np.array([0.3, 0.61])
+    b = _validated([sh.Point(p, 2.0)], silo).load(mesh, silo)
+    assert b.sum() == pytest.approx(2.0)
+    # The weights reproduce the point (barycentric coordinates).
+    np.testing.assert_allclose(b @ mesh.p.T / 2.0, p, atol=1e-14)
+    assert np.count_nonzero(b) == 3
+
+
+def test_function_source_quadrature():
+    """A smooth user function: cell masses and loads against the exact integrals of f = 1 + x y²."""
+    silo = sh.Rectangle((1.0, 1.0))
+    f = sh.Function(lambda p: 1.0 + p[:, 0] * p[:, 1] ** 2)
+    source = _validated([f], silo)
+    grid = Grid(silo, 0.1)
+    exact_total = 1.0 + 0.5 / 3.0
+    assert source.cell_masses(grid.bounds).sum() == pytest.approx(exact_total, rel=1e-14)
+    mesh = mesh_silo(silo, 0.1, grid)
+    assert source.load(mesh, silo).sum() == pytest.approx(exact_total, rel=1e-14)
+    one_d = _validated([sh.Function(lambda p: 3 * p[:, 0] ** 2)], sh.Interval(1.0))
+    np.testing.assert_allclose(one_d.cumulative(np.array([0.2, 0.5, 1.0])), [0.008, 0.125, 1.0], rtol=1e-14)
+
+
+def test_negative_function_is_refused():
+    with pytest.raises(sh.CaseError, match="must return finite values ≥ 0"):
+        _validated([sh.Function(lambda p: p[:, 0] - 0.5)], sh.Interval(1.0))
+
+
+def test_moving_ball_path():
+    """The centre moves linearly between the rows of the path and stays at the ends outside it."""
+    ball = sh.Ball(None, 0.1, 1.0, path=[[0.0, 0.2, 0.5], [2.0, 0.8, 0.5], [3.0, 0.8, 0.2]])
+    ball.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
+    np.testing.assert_allclose(ball.center_at(1.0), [0.5, 0.5])
+    np.testing.assert_allclose(ball.center_at(2.5), [0.8, 0.35])
+    np.testing.assert_allclose(ball.center_at(-1.0), [0.2, 0.5])
+    np.testing.assert_allclose(ball.center_at(9.0), [0.8, 0.2])
+    leaving = sh.Ball(None, 0.1, 1.0, path=[[0.0, 0.5, 0.5], [1.0, 0.95, 0.5]])
+    with pytest.raises(sh.CaseError, match=r"^source\[0\]\.path: the ball leaves the silo"):
+        leaving.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
+    backwards = sh.Ball(None, 0.1, 1.0, path=[[1.0, 0.5, 0.5], [0.0, 0.6, 0.5]])
+    with pytest.raises(sh.CaseError, match="increase strictly"):
+        backwards.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
