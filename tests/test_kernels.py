@@ -39,9 +39,9 @@ def test_numba_equals_numpy(shape, masked, transport, slope):
     outs = []
     for step in (kernels.step_numpy, kernels.numba_step(shape)):
         u_out, v_out = np.full(shape, np.nan), np.full(shape, np.nan)
-        stats = np.full((shape[0], kernels.N_STATS), np.nan)
+        stats = np.full((shape[0] + 1, kernels.N_STATS), np.nan)
         step(u, v, f, mask, iex, iey, 10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, slope, u_out, v_out, stats)
-        outs.append((u_out, v_out, kernels.reduce_stats(stats)))
+        outs.append((u_out, v_out, stats))
     (u0, v0, s0), (u1, v1, s1) = outs
     np.testing.assert_allclose(u1, u0, rtol=ROUNDOFF, atol=ROUNDOFF)
     np.testing.assert_allclose(v1, v0, rtol=ROUNDOFF, atol=ROUNDOFF)
@@ -61,11 +61,11 @@ def test_conservative_step_conserves_mass_and_bound_keeps_v_positive():
     shape = (40, 50)
     u, v, f, mask, iex, iey = _random_state(shape, seed=3, masked=True)
     vol = np.outer(1 / iey, 1 / iex) * mask
-    stats = np.empty((shape[0], kernels.N_STATS))
+    stats = np.empty((shape[0] + 1, kernels.N_STATS))
     u1, v1 = np.empty(shape), np.empty(shape)
     step = kernels.numba_step(shape)
     step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, 0.0, 0, 0, u1, v1, stats)
-    rate = kernels.reduce_stats(stats)[0]
+    rate = stats[-1, 0]
     dt = 1.0 / rate
     step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, dt, 0, 0, u1, v1, stats)
     before, after = (vol * (u + v)).sum(), (vol * (u1 + v1)).sum()

@@ -28,6 +28,7 @@ References
 Finzi Vita, MASCOT 2015, §4; SPEC §5.
 """
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -240,7 +241,7 @@ class Evolution:
         self._mask = g.mask.astype(np.uint8)
         self._inv_ext = [1.0 / e for e in g.extents]
         self._inv_h = 1.0 / g.h
-        self._dt_wave = self.options.cfl * g.h / (self.material.alpha * self.material.beta * np.sqrt(g.dim))
+        self._dt_wave = self.options.cfl * g.h / (self.material.alpha * self.material.beta * math.sqrt(g.dim))
         self._flags = (TRANSPORTS.index(self.options.scheme), SLOPES.index(self.options.slope))
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
@@ -282,7 +283,8 @@ class Evolution:
             raise CaseError("resume", f"the state has grid shape {state.u.shape}, the case {g.shape}")
         similarity = not self.sources.dynamic
         u_new, v_new = np.empty_like(state.u), np.empty_like(state.v)
-        stats = np.empty((g.shape[0], kernels.N_STATS))
+        stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
+        total = stats[-1]
         targets = sorted(set(opts.snapshots) | {opts.t_max})
         scale = max(opts.t_max, 1.0)
         start = time.monotonic()
@@ -306,10 +308,9 @@ class Evolution:
                         state.u, state.v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._inv_h, self._inv_h,
                         mat.alpha, mat.beta, mat.gamma, dt, self._flags[0], self._flags[1], u_new, v_new, stats,
                     )  # fmt: skip
-                    rate_now, du_min, du_max, du_sum, v_min, bad, du_vol = kernels.reduce_stats(stats)
-                    with np.errstate(over="ignore", invalid="ignore"):
-                        poured = state.poured + dt * mass_rate
-                    if bad > 0 or not np.isfinite(poured):
+                    rate_now, du_min, du_max, du_sum, v_min, bad, du_vol = total.tolist()
+                    poured = state.poured + dt * mass_rate
+                    if bad > 0 or not math.isfinite(poured):
                         raise EvolutionError(
                             f"non-finite values at t = {state.t + dt:.6g} (step {state.steps + 1}); "
                             f"last good state t = {state.t:.6g}, step {state.steps}",

@@ -41,30 +41,46 @@ Finzi Vita, MASCOT 2015, §4; SPEC §5.
 import numba
 import numpy as np
 
-__all__ = ["TRANSPORTS", "SLOPES", "N_STATS", "step_numpy", "numba_step", "reduce_stats"]
+__all__ = ["TRANSPORTS", "SLOPES", "N_STATS", "step_numpy", "numba_step"]
 
 #: Transport formulas and slope choices: the integer flag a kernel takes is the
 #: position of the name here.
 TRANSPORTS = ("conservative", "node")
 SLOPES = ("godunov", "maxabs")
-#: Per-row statistics: rate max, δu min, δu max, δu sum, v^{n+1} min, non-finite
-#: count, Σ |cell| δu.
+#: Per-row statistics: rate max, δu min, δu max, δu sum, v^{n+1} min, a non-finite
+#: flag (1 when a new value in the row is NaN or infinite), Σ |cell| δu.
 N_STATS = 7
 
 
-def reduce_stats(stats):
-    """Combine per-row statistics (Ny, N_STATS) into one row (N_STATS,)."""
-    return np.array(
-        [
-            stats[:, 0].max(),
-            stats[:, 1].min(),
-            stats[:, 2].max(),
-            stats[:, 3].sum(),
-            stats[:, 4].min(),
-            stats[:, 5].sum(),
-            stats[:, 6].sum(),
-        ]
-    )
+def _reduce_rows_numpy(stats):
+    """Combine the per-row statistics stats[:-1] into the last row, stats[-1]."""
+    rows = stats[:-1]
+    stats[-1] = [
+        rows[:, 0].max(),
+        rows[:, 1].min(),
+        rows[:, 2].max(),
+        rows[:, 3].sum(),
+        rows[:, 4].min(),
+        rows[:, 5].max(),
+        rows[:, 6].sum(),
+    ]
+
+
+@numba.njit(cache=True)
+def _reduce_rows(stats):
+    """Compiled twin of :func:`_reduce_rows_numpy`."""
+    ny = stats.shape[0] - 1
+    total = stats[ny]
+    total[:] = stats[0]
+    for j in range(1, ny):
+        row = stats[j]
+        total[0] = max(total[0], row[0])
+        total[1] = min(total[1], row[1])
+        total[2] = max(total[2], row[2])
+        total[3] += row[3]
+        total[4] = min(total[4], row[4])
+        total[5] = max(total[5], row[5])
+        total[6] += row[6]
 
 
 def _differences(u, mask, inv_h, axis):
@@ -124,8 +140,8 @@ def step_numpy(
         Flags from :data:`TRANSPORTS` and :data:`SLOPES`.
     u_out, v_out : ndarray, shape (Ny, Nx)
         Receive the state at step n + 1.
-    stats : ndarray, shape (Ny, N_STATS)
-        Receives the per-row statistics.
+    stats : ndarray, shape (Ny + 1, N_STATS)
+        Receives the statistics of each row, and in its last row those of the grid.
     """
     m = mask.astype(bool)
     grads = []
@@ -162,18 +178,27 @@ def step_numpy(
     v_out[...] = v_new
     rate += gamma * np.maximum(alpha - slope_norm, 0.0)
     big = np.inf
-    stats[:, 0] = np.where(m, rate, -big).max(axis=1)
-    stats[:, 1] = np.where(m, du, big).min(axis=1)
-    stats[:, 2] = np.where(m, du, -big).max(axis=1)
-    stats[:, 3] = np.where(m, du, 0.0).sum(axis=1)
-    stats[:, 4] = np.where(m, v_new, big).min(axis=1)
-    stats[:, 5] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).sum(axis=1)
-    stats[:, 6] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+    rows = stats[:-1]
+    rows[:, 0] = np.where(m, rate, -big).max(axis=1)
+    rows[:, 1] = np.where(m, du, big).min(axis=1)
+    rows[:, 2] = np.where(m, du, -big).max(axis=1)
+    rows[:, 3] = np.where(m, du, 0.0).sum(axis=1)
+    rows[:, 4] = np.where(m, v_new, big).min(axis=1)
+    rows[:, 5] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
+    rows[:, 6] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+    _reduce_rows_numpy(stats)
 
 
 #: Grids with fewer nodes than this run the serial kernel: starting threads would
 #: cost more than the step.
 PARALLEL_MIN_NODES = 16384
+#: Row chunks of the parallel kernel, shared out among the threads; each chunk
+#: allocates its own scratch rows once.
+CHUNKS = 16
+#: Floating-point freedoms of the compiled step: reassociation and contraction let
+#: the interior loop run in SIMD lanes (results differ from the numpy twin by
+#: round-off). No "no-NaN/no-inf" assumption: the step must still see them.
+FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
 
 
 def numba_step(shape):
@@ -184,14 +209,247 @@ def numba_step(shape):
     return _step_parallel if shape[0] * shape[1] >= PARALLEL_MIN_NODES and shape[0] > 1 else _step_serial
 
 
+@numba.njit(inline="always", fastmath=FASTMATH)
+def _max(a, b):
+    # A bare select: numba's max() handles NaN with branches that stop the SIMD loop.
+    return a if a > b else b
+
+
+@numba.njit(inline="always", fastmath=FASTMATH)
+def _node(
+    uc, vc, ue, uw, un, us, ve, vw, vn, vs, oe, ow, on, os, fc, iex, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs
+):
+    """Conservative upwind update of one node, branch-free.
+
+    oe, ow, on, os are 1 for an open face (both nodes active) and 0 for a wall.
+    Returns the new u and v, the positivity rate and δu.
+    """
+    dxp = (ue - uc) * inv_hx * oe
+    dxm = (uc - uw) * inv_hx * ow
+    dyp = (un - uc) * inv_hy * on
+    dym = (uc - us) * inv_hy * os
+    gx = _max(abs(dxm), abs(dxp)) if maxabs else _max(_max(dxm, -dxp), 0.0)
+    gy = _max(abs(dym), abs(dyp)) if maxabs else _max(_max(dym, -dyp), 0.0)
+    slope = np.sqrt(gx * gx + gy * gy)
+    exchange = gamma * (alpha - slope) * vc
+    v_e = ve if dxp > 0 else vc
+    v_w = vc if dxm > 0 else vw
+    v_n = vn if dyp > 0 else vc
+    v_s = vc if dym > 0 else vs
+    transport = beta * ((v_e * dxp - v_w * dxm) * iex + (v_n * dyp - v_s * dym) * iey)
+    outflow = (_max(-dxp, 0.0) + _max(dxm, 0.0)) * iex + (_max(-dyp, 0.0) + _max(dym, 0.0)) * iey
+    rate = beta * outflow + gamma * _max(alpha - slope, 0.0)
+    du = dt * exchange
+    return uc + du, vc + dt * ((transport + fc) - exchange), rate, du
+
+
+@numba.njit(inline="always")
+def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs):
+    """_node at a node of the first or last column (a missing neighbour is a wall)."""
+    nx = u.shape[1]
+    ie = i + 1 if i < nx - 1 else i
+    iw = i - 1 if i > 0 else i
+    m = float(mask[j, i])
+    oe = m * mask[j, ie] * (1.0 if i < nx - 1 else 0.0)
+    ow = m * mask[j, iw] * (1.0 if i > 0 else 0.0)
+    on = m * hn * mask[jn, i]
+    os = m * hs * mask[js, i]
+    return _node(
+        u[j, i], v[j, i], u[j, ie], u[j, iw], u[jn, i], u[js, i], v[j, ie], v[j, iw], v[jn, i], v[js, i],
+        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    )  # fmt: skip
+
+
+@numba.njit(fastmath=FASTMATH)
+def _row_conservative(
+    j,
+    u,
+    v,
+    f,
+    mask,
+    inv_ext_x,
+    ext_x,
+    inv_ext_y,
+    inv_hx,
+    inv_hy,
+    alpha,
+    beta,
+    gamma,
+    dt,
+    maxabs,
+    u_out,
+    v_out,
+    stats,
+    rate_buf,
+    du_buf,
+):
+    """Update row j with the conservative transport and write its statistics to stats[j].
+
+    The interior columns run in one branch-free loop that the compiler vectorises;
+    the two end columns go through :func:`_edge`; the min/max statistics are taken
+    in a second pass over the row (rate_buf, du_buf: scratch of length Nx).
+    """
+    ny, nx = u.shape
+    jn = min(j + 1, ny - 1)
+    js = max(j - 1, 0)
+    hn = 1.0 if j < ny - 1 else 0.0
+    hs = 1.0 if j > 0 else 0.0
+    iey = inv_ext_y[j]
+    du_sum = 0.0
+    du_vol = 0.0
+    check = 0.0
+    for i in (0, nx - 1):
+        m = float(mask[j, i])
+        u_new, v_new, rate, du = _edge(
+            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
+        )
+        du *= m
+        u_out[j, i] = u[j, i] + du
+        v_out[j, i] = v[j, i] + m * (v_new - v[j, i])
+        rate_buf[i] = rate * m
+        du_buf[i] = du
+        du_sum += du
+        du_vol += du * ext_x[i]
+        check += u_out[j, i] + v_out[j, i]
+    for i in range(1, nx - 1):
+        m = float(mask[j, i])
+        oe = m * mask[j, i + 1]
+        ow = m * mask[j, i - 1]
+        on = m * hn * mask[jn, i]
+        os = m * hs * mask[js, i]
+        uc = u[j, i]
+        vc = v[j, i]
+        u_new, v_new, rate, du = _node(
+            uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
+            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+        )  # fmt: skip
+        du *= m
+        v_new = vc + m * (v_new - vc)
+        u_out[j, i] = uc + du
+        v_out[j, i] = v_new
+        rate_buf[i] = rate * m
+        du_buf[i] = du
+        du_sum += du
+        du_vol += du * ext_x[i]
+        check += u_new * m + v_new
+    rate_max = -np.inf
+    du_min = np.inf
+    du_max = -np.inf
+    v_min = np.inf
+    for i in range(nx):
+        if mask[j, i]:
+            rate_max = _max(rate_buf[i], rate_max)
+            du_min = -_max(-du_buf[i], -du_min)
+            du_max = _max(du_buf[i], du_max)
+            v_min = -_max(-v_out[j, i], -v_min)
+    stats[j, 0] = rate_max
+    stats[j, 1] = du_min
+    stats[j, 2] = du_max
+    stats[j, 3] = du_sum
+    stats[j, 4] = v_min
+    # A NaN or an infinity anywhere in the row makes the sum non-finite.
+    stats[j, 5] = 0.0 if np.isfinite(check) else 1.0
+    stats[j, 6] = du_vol / iey
+
+
+@numba.njit(cache=True)
+def _row_node(
+    j, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, u_out, v_out, stats
+):
+    """Update row j with the paper's node-based transport (scalar; for comparison only)."""
+    ny, nx = u.shape
+    rate_max = -np.inf
+    du_min = np.inf
+    du_max = -np.inf
+    du_sum = 0.0
+    du_vol = 0.0
+    v_min = np.inf
+    bad = 0.0
+    iey = inv_ext_y[j]
+    for i in range(nx):
+        if not mask[j, i]:
+            u_out[j, i] = u[j, i]
+            v_out[j, i] = v[j, i]
+            continue
+        uc = u[j, i]
+        vc = v[j, i]
+        iex = inv_ext_x[i]
+        open_e = i < nx - 1 and mask[j, i + 1]
+        open_w = i > 0 and mask[j, i - 1]
+        open_n = j < ny - 1 and mask[j + 1, i]
+        open_s = j > 0 and mask[j - 1, i]
+        dxp = (u[j, i + 1] - uc) * inv_hx if open_e else 0.0
+        dxm = (uc - u[j, i - 1]) * inv_hx if open_w else 0.0
+        dyp = (u[j + 1, i] - uc) * inv_hy if open_n else 0.0
+        dym = (uc - u[j - 1, i]) * inv_hy if open_s else 0.0
+        if maxabs:
+            gx = max(abs(dxm), abs(dxp))
+            gy = max(abs(dym), abs(dyp))
+        else:
+            gx = max(max(dxm, -dxp), 0.0)
+            gy = max(max(dym, -dyp), 0.0)
+        slope = np.sqrt(gx * gx + gy * gy)
+        exchange = gamma * (alpha - slope) * vc
+        dx = _signed_maxabs(dxp, dxm)
+        dy = _signed_maxabs(dyp, dym)
+        # Du at the neighbour the formula reads (0 beyond a wall).
+        if dx > 0:
+            other = 0.0
+            if open_e:
+                pe = (u[j, i + 2] - u[j, i + 1]) * inv_hx if i < nx - 2 and mask[j, i + 2] else 0.0
+                other = v[j, i + 1] * _signed_maxabs(pe, dxp)
+            gxt = other - vc * dx
+        else:
+            other = 0.0
+            if open_w:
+                mw = (u[j, i - 1] - u[j, i - 2]) * inv_hx if i > 1 and mask[j, i - 2] else 0.0
+                other = v[j, i - 1] * _signed_maxabs(dxm, mw)
+            gxt = vc * dx - other
+        if dy > 0:
+            other = 0.0
+            if open_n:
+                pn = (u[j + 2, i] - u[j + 1, i]) * inv_hy if j < ny - 2 and mask[j + 2, i] else 0.0
+                other = v[j + 1, i] * _signed_maxabs(pn, dyp)
+            gyt = other - vc * dy
+        else:
+            other = 0.0
+            if open_s:
+                ms = (u[j - 1, i] - u[j - 2, i]) * inv_hy if j > 1 and mask[j - 2, i] else 0.0
+                other = v[j - 1, i] * _signed_maxabs(dym, ms)
+            gyt = vc * dy - other
+        transport = beta * (gxt * iex + gyt * iey)
+        rate = beta * (abs(dx) * iex + abs(dy) * iey) + gamma * max(alpha - slope, 0.0)
+        du = dt * exchange
+        v_new = vc + dt * ((transport + f[j, i]) - exchange)
+        u_new = uc + du
+        u_out[j, i] = u_new
+        v_out[j, i] = v_new
+        rate_max = max(rate_max, rate)
+        du_min = min(du_min, du)
+        du_max = max(du_max, du)
+        du_sum += du
+        du_vol += du / iex
+        v_min = min(v_min, v_new)
+        if not (np.isfinite(v_new) and np.isfinite(u_new)):
+            bad = 1.0
+    stats[j, 0] = rate_max
+    stats[j, 1] = du_min
+    stats[j, 2] = du_max
+    stats[j, 3] = du_sum
+    stats[j, 4] = v_min
+    stats[j, 5] = bad
+    stats[j, 6] = du_vol / iey
+
+
 @numba.njit(inline="always")
 def _signed_maxabs(plus, minus):
     return plus if abs(plus) >= abs(minus) else minus
 
 
-@numba.njit(cache=True)
-def _row(
-    j,
+@numba.njit(inline="always")
+def _rows(
+    start,
+    stop,
     u,
     v,
     f,
@@ -210,154 +468,60 @@ def _row(
     v_out,
     stats,
 ):
-    """Update row j of the grid and write its statistics to stats[j]."""
-    ny, nx = u.shape
-    rate_max = -np.inf
-    du_min = np.inf
-    du_max = -np.inf
-    du_sum = 0.0
-    v_min = np.inf
-    bad = 0.0
-    du_vol = 0.0
-    has_s = j > 0
-    has_n = j < ny - 1
-    iey = inv_ext_y[j]
-    for i in range(nx):
-        if not mask[j, i]:
-            u_out[j, i] = u[j, i]
-            v_out[j, i] = v[j, i]
-            continue
-        uc = u[j, i]
-        vc = v[j, i]
-        iex = inv_ext_x[i]
-        # One-sided differences, zero across walls.
-        open_e = i < nx - 1 and mask[j, i + 1]
-        open_w = i > 0 and mask[j, i - 1]
-        open_n = has_n and mask[j + 1, i]
-        open_s = has_s and mask[j - 1, i]
-        dxp = (u[j, i + 1] - uc) * inv_hx if open_e else 0.0
-        dxm = (uc - u[j, i - 1]) * inv_hx if open_w else 0.0
-        dyp = (u[j + 1, i] - uc) * inv_hy if open_n else 0.0
-        dym = (uc - u[j - 1, i]) * inv_hy if open_s else 0.0
-        if slope == 0:
-            gx = max(max(dxm, -dxp), 0.0)
-            gy = max(max(dym, -dyp), 0.0)
-        else:
-            gx = max(abs(dxm), abs(dxp))
-            gy = max(abs(dym), abs(dyp))
-        slope_norm = np.sqrt(gx * gx + gy * gy)
-        exchange = gamma * (alpha - slope_norm) * vc
-        if transport == 0:
-            ve = v[j, i + 1] if dxp > 0 else vc
-            vw = vc if dxm > 0 else (v[j, i - 1] if open_w else 0.0)
-            vn = v[j + 1, i] if dyp > 0 else vc
-            vs = vc if dym > 0 else (v[j - 1, i] if open_s else 0.0)
-            gxt = beta * (ve * dxp - vw * dxm) * iex
-            gyt = beta * (vn * dyp - vs * dym) * iey
-            rate = beta * ((-dxp if dxp < 0 else 0.0) + (dxm if dxm > 0 else 0.0)) * iex
-            rate += beta * ((-dyp if dyp < 0 else 0.0) + (dym if dym > 0 else 0.0)) * iey
-        else:
-            dx = _signed_maxabs(dxp, dxm)
-            dy = _signed_maxabs(dyp, dym)
-            vdx = vc * dx
-            vdy = vc * dy
-            if dx > 0:
-                other = 0.0
-                if open_e:
-                    pe = (u[j, i + 2] - u[j, i + 1]) * inv_hx if i < nx - 2 and mask[j, i + 2] else 0.0
-                    other = v[j, i + 1] * _signed_maxabs(pe, dxp)
-                gxt = beta * (other - vdx) * iex
-            else:
-                other = 0.0
-                if open_w:
-                    mw = (u[j, i - 1] - u[j, i - 2]) * inv_hx if i > 1 and mask[j, i - 2] else 0.0
-                    other = v[j, i - 1] * _signed_maxabs(dxm, mw)
-                gxt = beta * (vdx - other) * iex
-            if dy > 0:
-                other = 0.0
-                if open_n:
-                    pn = (u[j + 2, i] - u[j + 1, i]) * inv_hy if j < ny - 2 and mask[j + 2, i] else 0.0
-                    other = v[j + 1, i] * _signed_maxabs(pn, dyp)
-                gyt = beta * (other - vdy) * iey
-            else:
-                other = 0.0
-                if open_s:
-                    ms = (u[j - 1, i] - u[j - 2, i]) * inv_hy if j > 1 and mask[j - 2, i] else 0.0
-                    other = v[j - 1, i] * _signed_maxabs(dym, ms)
-                gyt = beta * (vdy - other) * iey
-            rate = beta * abs(dx) * iex + beta * abs(dy) * iey
-        du = dt * exchange
-        v_new = vc + dt * ((gxt + gyt) + f[j, i] - exchange)
-        u_new = uc + du
-        u_out[j, i] = u_new
-        v_out[j, i] = v_new
-        rate += gamma * max(alpha - slope_norm, 0.0)
-        rate_max = max(rate_max, rate)
-        du_min = min(du_min, du)
-        du_max = max(du_max, du)
-        du_sum += du
-        du_vol += du / (iex * iey)
-        v_min = min(v_min, v_new)
-        if not (np.isfinite(v_new) and np.isfinite(u_new)):
-            bad += 1.0
-    stats[j, 0] = rate_max
-    stats[j, 1] = du_min
-    stats[j, 2] = du_max
-    stats[j, 3] = du_sum
-    stats[j, 4] = v_min
-    stats[j, 5] = bad
-    stats[j, 6] = du_vol
+    nx = u.shape[1]
+    maxabs = slope == 1
+    if transport == 0:
+        ext_x = 1.0 / inv_ext_x
+        rate_buf = np.empty(nx)
+        du_buf = np.empty(nx)
+        for j in range(start, stop):
+            _row_conservative(
+                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+                u_out, v_out, stats, rate_buf, du_buf,
+            )  # fmt: skip
+    else:
+        for j in range(start, stop):
+            _row_node(
+                j,
+                u,
+                v,
+                f,
+                mask,
+                inv_ext_x,
+                inv_ext_y,
+                inv_hx,
+                inv_hy,
+                alpha,
+                beta,
+                gamma,
+                dt,
+                maxabs,
+                u_out,
+                v_out,
+                stats,
+            )
 
 
 @numba.njit(parallel=True, cache=True)
 def _step_parallel(
     u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
 ):
-    for j in numba.prange(u.shape[0]):
-        _row(
-            j,
-            u,
-            v,
-            f,
-            mask,
-            inv_ext_x,
-            inv_ext_y,
-            inv_hx,
-            inv_hy,
-            alpha,
-            beta,
-            gamma,
-            dt,
-            transport,
-            slope,
-            u_out,
-            v_out,
-            stats,
-        )
+    ny = u.shape[0]
+    chunks = min(ny, CHUNKS)
+    for c in numba.prange(chunks):
+        _rows(
+            c * ny // chunks, (c + 1) * ny // chunks, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy,
+            alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats,
+        )  # fmt: skip
+    _reduce_rows(stats)
 
 
 @numba.njit(cache=True)
 def _step_serial(
     u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
 ):
-    for j in range(u.shape[0]):
-        _row(
-            j,
-            u,
-            v,
-            f,
-            mask,
-            inv_ext_x,
-            inv_ext_y,
-            inv_hx,
-            inv_hy,
-            alpha,
-            beta,
-            gamma,
-            dt,
-            transport,
-            slope,
-            u_out,
-            v_out,
-            stats,
-        )
+    _rows(
+        0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope,
+        u_out, v_out, stats,
+    )  # fmt: skip
+    _reduce_rows(stats)
