@@ -8,6 +8,7 @@ from skfem.helpers import dot, grad
 import siloheap as sh
 from siloheap.compare import observed_orders
 from siloheap.exact import example1, similarity_1d
+import siloheap.fem
 from siloheap.fem import P1Space, solve_neumann
 
 
@@ -101,6 +102,6 @@ def test_solvers_agree_and_constraint_holds():
     x_amg, info = solve_neumann(space.stiffness(), b, ones, "amg")
     assert abs(ones @ x_direct) < 1e-14 and abs(ones @ x_amg) < 1e-14
     np.testing.assert_allclose(x_amg, x_direct, atol=1e-8 * np.abs(x_direct).max())
-    assert info["solver"] == "amg" and info["residual"] <= 1e-9
+    assert info["solver"] == "amg" and info["residual"] <= sh.fem.AMG_RTOL
     with pytest.raises(sh.CaseError, match="not compatible"):
         solve_neumann(space.stiffness(), b + ones, ones)

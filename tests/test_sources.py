@@ -57,16 +57,17 @@ def test_2d_cell_masses_are_exact():
 
 
 def test_2d_fe_load_converges_for_a_ball():
-    """The P1 load of a ball sums to its mass up to O(h² 4^-levels) (subdivided, clipped elements)."""
+    """The P1 load of a ball sums to its mass up to the clipped-element quadrature error, about
+    (π/6) h² 4^-levels in area (the edge's chords on sub-elements of size h 2^-levels)."""
+    from siloheap.sources import CLIP_LEVELS
+
     silo = sh.Disk(1.0)
     source = _validated([sh.Ball([0.2, -0.1], 0.3, 1.0)], silo)
-    errors = []
     for h in (0.1, 0.05):
         mesh = mesh_silo(silo, h)
-        errors.append(abs(source.load(mesh, silo).sum() - np.pi * 0.09) / (np.pi * 0.09))
-    assert errors[-1] < 1e-5  # measured 4e-7 at h = 0.05
+        error = abs(source.load(mesh, silo).sum() - np.pi * 0.09)
+        assert error < 2 * (np.pi / 6) * h**2 * 4.0**-CLIP_LEVELS
     # The first moment too: Σ_i b_i x_i = ∫ f x (P1 interpolation of x is exact).
-    mesh = mesh_silo(silo, 0.05)
     b = source.load(mesh, silo)
     assert (b @ mesh.p[0]) / b.sum() == pytest.approx(0.2, abs=1e-5)
 

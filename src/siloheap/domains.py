@@ -172,7 +172,7 @@ class Rectangle(Silo):
         size = _as_point(self.size, 2, "silo.size")
         for k in range(2):
             _positive(size[k], f"silo.size[{k}]")
-        object.__setattr__(self, "size", tuple(size))
+        object.__setattr__(self, "size", tuple(size.tolist()))
 
     def bounds(self):
         return np.zeros(2), np.array(self.size)
@@ -211,7 +211,7 @@ class Disk(Silo):
 
     def __post_init__(self):
         _positive(self.radius, "silo.radius")
-        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
 
     def bounds(self):
         c = np.array(self.center)
@@ -252,8 +252,8 @@ class Ellipse(Silo):
         axes = _as_point(self.semi_axes, 2, "silo.semi_axes")
         for k in range(2):
             _positive(axes[k], f"silo.semi_axes[{k}]")
-        object.__setattr__(self, "semi_axes", tuple(axes))
-        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+        object.__setattr__(self, "semi_axes", tuple(axes.tolist()))
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
 
     def bounds(self):
         c, ab = np.array(self.center), np.array(self.semi_axes)
@@ -300,7 +300,7 @@ class Annulus(Silo):
             raise CaseError(
                 "silo.inner_radius", f"must be smaller than silo.radius = {self.radius} (got {self.inner_radius})"
             )
-        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center")))
+        object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
 
     def bounds(self):
         c = np.array(self.center)
@@ -364,7 +364,7 @@ class Polygon(Silo):
             raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
         if geometry.polygon_area(verts) < 0:
             verts = verts[::-1]
-        object.__setattr__(self, "vertices", tuple(map(tuple, verts)))
+        object.__setattr__(self, "vertices", tuple(map(tuple, verts.tolist())))
 
     @property
     def _verts(self):

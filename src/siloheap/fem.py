@@ -32,12 +32,17 @@ from .results import SimilarityResult
 __all__ = ["P1Space", "solve_neumann", "solve_similarity", "SOLVERS", "AMG_RTOL", "DIRECT_MAX_NODES"]
 
 SOLVERS = ("auto", "direct", "amg")
-#: The "auto" solver factorises systems up to this many unknowns and uses AMG beyond.
-DIRECT_MAX_NODES = 200_000
-#: Relative residual at which the AMG–CG iteration stops.
-AMG_RTOL = 1e-10
+#: The "auto" solver factorises systems up to this many unknowns (and every 1D one)
+#: and uses AMG beyond: measured on disks, the two cost the same near 6·10⁴ nodes and
+#: AMG is 2.7 times faster at 2·10⁵.
+DIRECT_MAX_NODES = 50_000
+#: Relative residual at which the AMG–CG iteration stops. Measured on a 7.9·10⁵-node
+#: disk: ‖U − U_exact‖∞ = 3.819e-6 at 1e-6 and 3.817e-6 from 1e-7 on.
+AMG_RTOL = 1e-8
 #: Σ b may differ from zero by this much relative to its scale (round-off).
 COMPATIBILITY_RTOL = 1e-10
+#: Unknowns of the coarsest AMG level (solved by a pseudo-inverse).
+AMG_MAX_COARSE = 1000
 #: Iteration cap of AMG–CG; reaching it is an error, not a silent result.
 AMG_MAXITER = 500
 
@@ -99,22 +104,28 @@ class P1Space:
         return num / den
 
     def stiffness(self, weight=None):
-        """∫ weight ∇φ_j·∇φ_i with a P0 weight (1 by default), as a CSR matrix (n, n)."""
+        """∫ weight ∇φ_j·∇φ_i with a P0 weight (1 by default), as a CSR matrix (n, n).
+
+        Assembled edge by edge: the rows of a P1 stiffness matrix sum to zero, so its
+        diagonal is minus the sum of the edge entries.
+        """
         import scipy.sparse as sp
 
-        coef = self.measure if weight is None else self.measure * weight
-        local = np.einsum("mad,mbd->mab", self.grads, self.grads) * coef[:, None, None]
         if self._pattern is None:
             nv = self.cells.shape[1]
-            rows = np.repeat(self.cells, nv, axis=1).ravel()
-            cols = np.tile(self.cells, (1, nv)).ravel()
-            key = rows * self.n + cols
-            unique, inverse = np.unique(key, return_inverse=True)
-            indptr = np.searchsorted(unique // self.n, np.arange(self.n + 1))
-            self._pattern = (inverse, (unique % self.n).astype(np.int32), indptr)
-        inverse, indices, indptr = self._pattern
-        data = np.bincount(inverse, local.ravel(), minlength=len(indices))
-        return sp.csr_matrix((data, indices, indptr), shape=(self.n, self.n))
+            pairs = [(a, b) for a in range(nv) for b in range(a + 1, nv)]
+            ends = np.sort(np.concatenate([self.cells[:, [a, b]] for a, b in pairs]), axis=1)
+            unique, inverse = np.unique(ends[:, 0] * self.n + ends[:, 1], return_inverse=True)
+            self._pattern = (pairs, inverse, unique // self.n, unique % self.n)
+        pairs, inverse, first, second = self._pattern
+        coef = self.measure if weight is None else self.measure * weight
+        local = np.concatenate([coef * np.einsum("md,md->m", self.grads[:, a], self.grads[:, b]) for a, b in pairs])
+        edge = np.bincount(inverse, local, minlength=len(first))
+        diagonal = -(np.bincount(first, edge, minlength=self.n) + np.bincount(second, edge, minlength=self.n))
+        nodes = np.arange(self.n)
+        rows = np.concatenate([first, second, nodes])
+        cols = np.concatenate([second, first, nodes])
+        return sp.csr_matrix((np.concatenate([edge, edge, diagonal]), (rows, cols)), shape=(self.n, self.n))
 
 
 def solve_neumann(A, b, weights, solver="auto", scale=None):
@@ -157,15 +168,14 @@ def solve_neumann(A, b, weights, solver="auto", scale=None):
     else:
         import pyamg
 
-        # Pin the first node: the reduced matrix is positive definite and, since b
-        # sums to zero, its solution solves the singular system exactly.
-        reduced = A[1:, 1:].tocsr()
-        ml = pyamg.smoothed_aggregation_solver(reduced, symmetry="hermitian")
+        # Classical AMG on the singular system itself: its coarse operators keep the
+        # constants as null space, and the coarsest level is solved by a
+        # pseudo-inverse. (Pinning a node instead makes CG take 30 % more steps.)
+        ml = pyamg.ruge_stuben_solver(A.tocsr(), max_coarse=AMG_MAX_COARSE, coarse_solver="pinv")
         residuals = []
-        y = ml.solve(b[1:], tol=AMG_RTOL, accel="cg", maxiter=AMG_MAXITER, residuals=residuals)
-        x = np.concatenate([[0.0], y])
-        rel = residuals[-1] / residuals[0] if residuals and residuals[0] > 0 else 0.0
-        if rel > AMG_RTOL * 10:
+        x = ml.solve(b, tol=AMG_RTOL, accel="cg", maxiter=AMG_MAXITER, residuals=residuals)
+        rel = np.linalg.norm(A @ x - b) / max(np.linalg.norm(b), np.finfo(float).tiny)
+        if rel > 10 * AMG_RTOL:
             raise RuntimeError(
                 f"AMG-CG did not converge: relative residual {rel:.2e} after {len(residuals) - 1} iterations"
             )
@@ -192,6 +202,10 @@ def solve_similarity(case, solver="auto", mesh=None):
     """
     from .meshing import mesh_silo
 
+    if solver not in SOLVERS:
+        raise CaseError("solver", f"must be one of {', '.join(SOLVERS)} (got {solver!r})")
+    if solver == "auto" and case.dim == 1:
+        solver = "direct"  # tridiagonal: factorising is exact and linear in n
     timings = {}
     clock = time.perf_counter()
     mat = case.material

@@ -6,17 +6,20 @@
   south-west to north-east diagonal — on the same nodes, in the same order, as the
   finite-difference grid (SPEC §6);
 * any other silo (disk, ellipse, annulus, polygon): a quality Delaunay mesh by
-  Shewchuk's Triangle with wall vertices at most h apart and triangles of about the
-  area of an equilateral triangle of side h. A curved wall becomes the inscribed
-  polygon Ω_h.
+  Shewchuk's Triangle with wall vertices at most h apart and a mean edge of about h.
+  A curved wall becomes the inscribed polygon Ω_h.
 """
 
 import numpy as np
 
-__all__ = ["mesh_silo", "courant_triangulation", "MIN_ANGLE"]
+__all__ = ["mesh_silo", "courant_triangulation", "MIN_ANGLE", "AREA_FACTOR"]
 
 #: Smallest angle, in degrees, Triangle is asked to keep.
 MIN_ANGLE = 30.0
+#: Triangle's largest allowed area, in units of the equilateral triangle of side h.
+#: Its quality triangles come out smaller than the bound; with 1.5 their mean edge
+#: is h (measured on disks: 1.01 h; without it, 0.82 h).
+AREA_FACTOR = 1.5
 
 
 def mesh_silo(silo, h, grid=None):
@@ -84,7 +87,7 @@ def _triangle_mesh(silo, h):
     holes = silo.hole_points()
     if len(holes):
         geometry["holes"] = holes
-    max_area = np.sqrt(3.0) / 4.0 * h * h
+    max_area = AREA_FACTOR * np.sqrt(3.0) / 4.0 * h * h
     # Fixed-point notation: Triangle would read the "e" of 1e-05 as its -e switch.
     out = triangle.triangulate(geometry, f"pq{MIN_ANGLE:g}a{max_area:.17f}Q")
     return skfem.MeshTri(out["vertices"].T.copy(), out["triangles"].T.astype(np.int64).copy())

@@ -63,7 +63,7 @@ class _Result:
 
         def save(tmp):
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+                np.savez(fh, **arrays)
 
         write_atomic(path, save)
 

@@ -1,0 +1,84 @@
+"""Benchmark of the finite-element similarity solve on a disk, from 10⁴ to 10⁶ nodes.
+
+    python benchmarks/bench_fem.py [--max-nodes 1e6]
+
+Each size runs in a fresh process, end to end as a user runs it — mesh, load, the two
+Neumann solves, the .npz output — and reports its wall time, the time of each stage
+and the peak memory (resident set) of the process. The growth exponent of time and
+memory is the least-squares slope in log-log. Target: the 10⁶-node disk in under
+30 s on 2 cores. Expected run time: about a minute.
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+#: Nodes per unit area of the meshes, times h² (measured: mean edge h, 1.23/h²).
+NODE_DENSITY = 1.23
+
+CHILD = r"""
+import json, resource, sys, time
+start = time.perf_counter()
+import siloheap as sh
+h, out = float(sys.argv[1]), sys.argv[2]
+case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 1.0)], h=h)
+result = sh.similarity(case, "fe")
+clock = time.perf_counter()
+result.save(out)
+timings = dict(result.meta["timings"], save=time.perf_counter() - clock)
+print(json.dumps({
+    "nodes": result.meta["nodes"],
+    "seconds": time.perf_counter() - start,
+    "timings": timings,
+    "solver": result.meta["solver"],
+    "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+}))
+"""
+
+
+def run(nodes, workdir):
+    # h must divide the disk's bounding box (the case's grid is checked too).
+    h = 2.0 / round(2.0 / np.sqrt(NODE_DENSITY * np.pi / nodes))
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, repr(h), f"{workdir}/disk.npz"], check=True, capture_output=True, text=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-nodes", type=float, default=1e6)
+    args = parser.parse_args()
+    sizes = [n for n in (1e4, 3e4, 1e5, 3e5, 1e6) if n <= args.max_nodes]
+    rows = []
+    with tempfile.TemporaryDirectory() as workdir:
+        run(1e3, workdir)  # warm the file cache and the compiled kernels
+        print(
+            f"{'nodes':>9} {'total s':>8} {'mesh':>6} {'load':>6} {'psi':>6} {'u':>6} {'save':>6} {'AMG it':>7} {'peak GB':>8}"
+        )
+        for n in sizes:
+            r = run(n, workdir)
+            t = r["timings"]
+            iterations = "/".join(str(s.get("iterations", "-")) for s in r["solver"].values())
+            print(
+                f"{r['nodes']:>9d} {r['seconds']:>8.2f} {t['mesh']:>6.2f} {t['load']:>6.2f} {t['psi']:>6.2f} "
+                f"{t['u']:>6.2f} {t['save']:>6.2f} {iterations:>7} {r['rss_gb']:>8.3f}"
+            )
+            rows.append(r)
+    nodes = np.array([r["nodes"] for r in rows], dtype=float)
+    big = nodes >= 1e5
+    if big.sum() >= 2:
+        seconds = np.array([r["seconds"] for r in rows])
+        memory = np.array([r["rss_gb"] for r in rows])
+        print(f"growth exponent (n ≥ 1e5): time {np.polyfit(np.log(nodes[big]), np.log(seconds[big]), 1)[0]:.2f}, "
+              f"memory {np.polyfit(np.log(nodes[big]), np.log(memory[big]), 1)[0]:.2f}")  # fmt: skip
+    largest = rows[-1]
+    print(f"largest: {largest['nodes']} nodes end to end in {largest['seconds']:.1f} s (target < 30 s)")
+
+
+if __name__ == "__main__":
+    main()
