@@ -57,9 +57,8 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as workdir:
         run(1e3, workdir)  # warm the file cache and the compiled kernels
-        print(
-            f"{'nodes':>9} {'total s':>8} {'mesh':>6} {'load':>6} {'psi':>6} {'u':>6} {'save':>6} {'AMG it':>7} {'peak GB':>8}"
-        )
+        columns = ("nodes", "total s", "mesh", "load", "psi", "u", "save", "AMG it", "peak GB")
+        print(" ".join(f"{c:>{w}}" for c, w in zip(columns, (9, 8, 6, 6, 6, 6, 6, 7, 8))))
         for n in sizes:
             r = run(n, workdir)
             t = r["timings"]

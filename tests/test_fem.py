@@ -6,9 +6,9 @@ import skfem
 from skfem.helpers import dot, grad
 
 import siloheap as sh
+import siloheap.fem
 from siloheap.compare import observed_orders
 from siloheap.exact import example1, similarity_1d
-import siloheap.fem
 from siloheap.fem import P1Space, solve_neumann
 
 
