@@ -50,7 +50,7 @@ def test_runs_stop_with_mass_conserved_and_v_positive(name, material):
     total = sum(t.intensity * (t.upper[0] - t.lower[0]) if t.kind == "box" else t.mass for t in SUPPORTS[name])
     assert run.c == pytest.approx(total, rel=1e-14)  # Ω = (0, 1) exactly: half cells on the walls
     # The standing layer grows at c up to the change of the rolling layer, which at the stop
-    # is of the order of tol (measured: at most 1.1e-3 relative with tol = 1e-3).
+    # is of the order of tol (measured: at most 1.2e-3 relative with tol = 1e-3).
     assert run.growth == pytest.approx(run.c, rel=2 * run.meta["options"]["tol"])
 
 
@@ -60,7 +60,7 @@ def test_node_based_variant_loses_mass():
     run = sh.evolve(_case(0.01, SUPPORTS["central"], scheme="node", slope="maxabs", t_max=100.0))
     conservative = sh.evolve(_case(0.01, SUPPORTS["central"], t_max=100.0, tol=1e-12))
     assert conservative.mass == pytest.approx(conservative.poured, rel=1e-12)
-    assert run.mass < 0.9 * run.poured  # measured: 53 % of the mass left at t = 100
+    assert run.mass < 0.9 * run.poured  # measured: 34 % of the mass left at t = 100, 12 % at t = 1000
 
 
 def _errors(hs, **options):
@@ -139,12 +139,13 @@ def test_resume_gives_exactly_the_uninterrupted_run(tmp_path):
 
 
 def test_overflow_stops_with_the_last_good_state(tmp_path):
-    """A source that bursts to 1e308 at t = 1 makes the layers overflow a few steps later: the run
-    stops with a message, and the error and the checkpoint hold the last finite state."""
+    """A source that bursts to 1e308 at t = 1 makes the layers blow up: the run stops with a message
+    (the stability rate explodes and the time step collapses), and the error and the checkpoint hold
+    the last finite state."""
     burst = sh.Function(lambda x, t: np.full(len(x), 1e308 if t > 1.0 else 0.1), time_dependent=True)
     case = sh.Case(silo=sh.Interval(1.0), source=[burst], h=0.05)
     path = tmp_path / "state.npz"
-    with pytest.raises(sh.EvolutionError, match="non-finite values") as info:
+    with pytest.raises(sh.EvolutionError, match="non-finite values|the time step fell") as info:
         sh.evolve(case, trackers=[Checkpoint(path, every=1e9)])
     good = info.value.state
     assert good.t > 1.0 and np.all(np.isfinite(good.u)) and np.all(np.isfinite(good.v))

@@ -65,8 +65,7 @@ def build_parser():
     p.add_argument("--scheme", choices=("conservative", "node"), help="transport formula (default conservative)")
     p.add_argument("--slope", choices=("godunov", "maxabs"), help="slope in the exchange term (default godunov)")
     p.add_argument("--tol", type=_positive_float, help="similarity stopping tolerance (default 1e-3)")
-    p.add_argument("--safety", type=_positive_float, help="Δt as a fraction of the positivity bound (default 0.2)")
-    p.add_argument("--cfl", type=_positive_float, help="Δt at most cfl·h/(αβ) (default 0.25)")
+    p.add_argument("--safety", type=_positive_float, help="Δt as a fraction of the stability bound (default 0.4)")
     p.add_argument("--t-max", type=_positive_float, help="final time at the latest (default 1000)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps")
     p.add_argument("--snapshots", type=_times, help="comma-separated times at which to record u and v")
@@ -200,7 +199,6 @@ def cmd_evolve(args):
         slope=args.slope,
         tol=args.tol,
         safety=args.safety,
-        cfl=args.cfl,
         t_max=args.t_max,
         max_steps=args.max_steps,
         snapshots=args.snapshots,

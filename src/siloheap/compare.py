@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import CaseError
 
-__all__ = ["compare", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
+__all__ = ["compare", "compare_runs", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
 
 #: The grid spacings of the paper's convergence table.
 TABLE1_H = (0.01, 0.005, 0.0025, 0.001)
@@ -61,24 +61,19 @@ def fe_at_points(fe, points):
     U, V : ndarray, shape (n,)
         NaN at points outside the mesh (a curved wall's polygon Ω_h lies inside Ω).
     """
-    import skfem
+    from .fem import P1Space
 
     if fe.points.shape[1] == 1:
         x = fe.points[:, 0]
         order = np.argsort(x)
         return np.interp(points[:, 0], x[order], fe.U[order]), np.interp(points[:, 0], x[order], fe.V[order])
-    mesh = skfem.MeshTri(fe.points.T, fe.cells.T)
-    cells = np.atleast_1d(mesh.element_finder()(points[:, 0], points[:, 1]))
+    cell, bary = P1Space(fe.points, fe.cells).locate(points)
     U = np.full(len(points), np.nan)
     V = np.full(len(points), np.nan)
-    ok = cells >= 0
-    vertices = fe.cells[cells[ok]]
-    tri = fe.points[vertices]
-    edges = np.swapaxes(tri[:, 1:] - tri[:, :1], 1, 2)
-    lam = np.linalg.solve(edges, (points[ok] - tri[:, 0])[..., None])[..., 0]
-    bary = np.column_stack([1 - lam.sum(axis=1), lam])
-    U[ok] = (bary * fe.U[vertices]).sum(axis=1)
-    V[ok] = (bary * fe.V[vertices]).sum(axis=1)
+    ok = cell >= 0
+    vertices = fe.cells[cell[ok]]
+    U[ok] = (bary[ok] * fe.U[vertices]).sum(axis=1)
+    V[ok] = (bary[ok] * fe.V[vertices]).sum(axis=1)
     return U, V
 
 
@@ -86,14 +81,8 @@ def _normalised(U):
     return U - np.nanmin(U)
 
 
-def compare(case, evolution=None, solver="auto"):
-    """Compare the similarity solutions of a case with each other and with the evolution.
-
-    In 1D, and on disks with radial sources, the exact solution is the reference;
-    the finite elements are compared with it at their nodes (U) and midpoints (V),
-    and the stopped evolution at the grid nodes. In any case the finite elements
-    and the evolution are compared with each other at the grid nodes (the two
-    share their nodes on grid-aligned silos).
+def compare_runs(case, evolution=None, solver="auto"):
+    """The finite-element similarity solution, the stopped evolution and their differences.
 
     Parameters
     ----------
@@ -105,14 +94,15 @@ def compare(case, evolution=None, solver="auto"):
 
     Returns
     -------
-    dict
-        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ (finite elements vs
-        evolution, at the grid nodes), ``t_stop``, ``steps``, ``converged``,
-        ``c``, ``growth``, ``mass_error``, and where an exact solution exists
-        ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
+    fe : SimilarityResult
+    fd : EvolutionResult
+    errors : dict
+        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ at the grid nodes (the
+        two methods share their nodes on grid-aligned silos; elsewhere the finite
+        elements are interpolated, and nodes outside Ω_h are left out), with
+        ``t_stop``, ``steps``, ``converged``, ``c``, ``growth``, ``mass_error``.
     """
     from .evolution import evolve
-    from .exact import exact_similarity
     from .similarity import similarity
 
     clock = time.perf_counter()
@@ -125,7 +115,7 @@ def compare(case, evolution=None, solver="auto"):
     inside = np.isfinite(U_fe_nodes)
     U_fe_nodes = U_fe_nodes - U_fe_nodes[inside].min()
     profile = fd.u - fd.u[inside].min()
-    out = {
+    errors = {
         "u_err": float(np.abs(U_fe_nodes - profile)[inside].max()),
         "v_err": float(np.abs(V_fe_nodes - fd.v)[inside].max()),
         "compared_nodes": int(inside.sum()),
@@ -140,12 +130,32 @@ def compare(case, evolution=None, solver="auto"):
         "time_fd": t_fd,
         "comparison": "fe vs fd: U and nodal V at the grid nodes; against the exact solution: " + V_COMPARISON,
     }
+    return fe, fd, errors
+
+
+def compare(case, evolution=None, solver="auto"):
+    """Compare the similarity solutions of a case with each other and with the evolution.
+
+    The finite elements and the stopped evolution are compared with each other at the
+    grid nodes (:func:`compare_runs`). In 1D, and on disks with radial sources, the
+    exact solution is also the reference: the finite elements are compared with it
+    at their nodes (U) and midpoints (V), the evolution at the grid nodes.
+
+    Returns
+    -------
+    dict
+        The errors of :func:`compare_runs`, and where an exact solution exists
+        ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
+    """
+    from .exact import exact_similarity
+
+    fe, fd, out = compare_runs(case, evolution, solver)
     try:
         exact = exact_similarity(case)
     except CaseError:
         return out
     U_ex, V_ex = _exact_at(case, fd.points)
-    mid_U, mid_V = _exact_at(case, _midpoints(fe))
+    _, mid_V = _exact_at(case, _midpoints(fe))
     finite = np.isfinite(V_ex)
     out.update(
         {

@@ -9,11 +9,12 @@ on the masked grid of :mod:`siloheap.grid`, one step at a time by the kernel of
 :mod:`siloheap.kernels`. The loop owns the time step, the stop conditions and the
 observers (:mod:`siloheap.trackers`):
 
-* **time step** — Δt = min(``safety`` / rate, ``cfl`` · h/(αβ√d)), where rate is the
-  positivity rate β Σ_out |s|/|cell| + γ max(α − |Du|, 0) measured by the previous
-  step; a step whose own rate shows Δt · rate > 1 is discarded and repeated with the
-  smaller step. The positivity bound alone does not make runs stop (SPEC §5): see
-  ``cfl`` in :class:`EvolutionOptions`;
+* **time step** — Δt = ``safety`` / rate, where rate is the largest stability rate
+  of the nodes (positivity of v, monotonicity of the exchange's Hamilton–Jacobi term,
+  the damped wave of flat regions; see :mod:`siloheap.kernels`) measured by the
+  previous step; a step whose own rate shows Δt · rate > 1 is discarded and repeated
+  with the smaller step. The first step, from the empty silo, takes
+  Δt = ``safety`` · h/(αβ√d);
 * **stop** — the similarity criterion (max δu − min δu)/mean δu < ``tol`` (for a
   source that does not change with time), or t ≥ ``t_max``, or ``max_steps``, or a
   wall-clock limit;
@@ -45,7 +46,11 @@ __all__ = ["EvolutionOptions", "State", "Evolution", "evolve"]
 NEGATIVE_RTOL = 1e-12
 #: Times closer than this (relative to the time scale) count as equal.
 TIME_RTOL = 1e-12
+#: A time step below this (relative to the time scale) is a failure.
+DT_MIN_RTOL = 1e-12
 BACKENDS = ("numba", "numpy")
+#: Default Δt as a fraction of the stability bound.
+SAFETY = 0.4
 
 
 @dataclass(frozen=True)
@@ -63,14 +68,7 @@ class EvolutionOptions:
     tol : float
         Similarity criterion: stop when (max δu − min δu)/mean δu < tol. Default 1e-3.
     safety : float
-        Δt as a fraction of the positivity bound, in (0, 1]. Default 0.2.
-    cfl : float
-        Δt ≤ cfl · h / (α β √d). Where the heap is flat (at the walls, in valleys)
-        the two layers form a damped wave, v_t ≈ βV Δu, u_t ≈ γα v, whose only
-        damping on the grid is the upwind exchange term; the positivity bound,
-        which scales with the slope, does not control it. Measured in 1D (four
-        sources, h from 0.01 to 0.0005): runs stop for cfl ≤ 0.3 and oscillate
-        forever from 0.4 on. Default 0.25.
+        Δt as a fraction of the stability bound, in (0, 1]. Default SAFETY.
     t_max : float
         Stop at this time at the latest. Default 1000.
     max_steps : int, optional
@@ -84,8 +82,7 @@ class EvolutionOptions:
     scheme: str = "conservative"
     slope: str = "godunov"
     tol: float = 1e-3
-    safety: float = 0.2
-    cfl: float = 0.25
+    safety: float = SAFETY
     t_max: float = 1000.0
     max_steps: int | None = None
     snapshots: tuple = ()
@@ -105,9 +102,6 @@ class EvolutionOptions:
         safety = self.safety
         if isinstance(safety, bool) or not isinstance(safety, (int, float)) or not 0 < safety <= 1:
             raise CaseError("evolution.safety", f"must be in (0, 1]: beyond 1 v can turn negative (got {safety!r})")
-        cfl = self.cfl
-        if isinstance(cfl, bool) or not isinstance(cfl, (int, float)) or not 0 < cfl < float("inf"):
-            raise CaseError("evolution.cfl", f"must be a positive number (got {cfl!r})")
         if self.max_steps is not None and (
             isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1
         ):
@@ -241,7 +235,7 @@ class Evolution:
         self._mask = g.mask.astype(np.uint8)
         self._inv_ext = [1.0 / e for e in g.extents]
         self._inv_h = 1.0 / g.h
-        self._dt_wave = self.options.cfl * g.h / (self.material.alpha * self.material.beta * math.sqrt(g.dim))
+        self._dt_first = self.options.safety * g.h / (self.material.alpha * self.material.beta * math.sqrt(g.dim))
         self._flags = (TRANSPORTS.index(self.options.scheme), SLOPES.index(self.options.slope))
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
@@ -296,10 +290,16 @@ class Evolution:
                 reason = self._stop_reason(state, similarity, start, wall_time)
                 if reason is not None:
                     break
-                rate = state.rate if np.isfinite(state.rate) else mat.gamma * mat.alpha
+                rate = state.rate if math.isfinite(state.rate) else self.options.safety / self._dt_first
                 target = next(s for s in targets if s > state.t + TIME_RTOL * scale)
                 while True:
-                    dt = min(opts.safety / rate, self._dt_wave)
+                    dt = opts.safety / rate
+                    if not dt > DT_MIN_RTOL * scale:
+                        raise EvolutionError(
+                            f"the time step fell to {dt:.3g} at t = {state.t:.6g} (step {state.steps}): "
+                            f"the layers are blowing up; last good state t = {state.t:.6g}, step {state.steps}",
+                            state,
+                        )
                     landing = state.t + dt >= target - TIME_RTOL * scale
                     if landing:
                         dt = target - state.t
@@ -331,7 +331,7 @@ class Evolution:
                 state.t = target if landing else state.t + dt
                 state.steps += 1
                 state.poured = poured
-                state.rate = rate_now
+                state.rate = rate_now if rate_now > 0 else rate
                 mean = du_sum / g.n_active
                 state.growth = du_vol / (dt * g.area)
                 state.spread = (du_max - du_min) / mean if mean > 0 else np.inf

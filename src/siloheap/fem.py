@@ -86,6 +86,52 @@ class P1Space:
         self.grads[:, 0] = -inv.sum(axis=1)
         self._pattern = None
 
+    def locate(self, x, candidates=8, tol=1e-10):
+        """The cell containing each point and its barycentric coordinates there.
+
+        Candidate cells are the ones with the nearest centroids (a k-d tree); a point
+        in none of its candidates is tried against three times as many, and is then
+        reported outside (cell −1, coordinates NaN).
+
+        Parameters
+        ----------
+        x : ndarray, shape (k, d)
+        candidates : int
+            Nearest cells tried first.
+        tol : float
+            Barycentric coordinates down to −tol count as inside (points on edges).
+
+        Returns
+        -------
+        cell : ndarray of int, shape (k,)
+        bary : ndarray, shape (k, d + 1)
+        """
+        from scipy.spatial import cKDTree
+
+        x = np.asarray(x, dtype=float)
+        centroids = self.points[self.cells].mean(axis=1)
+        tree = cKDTree(centroids)
+        cell = np.full(len(x), -1)
+        bary = np.full((len(x), self.cells.shape[1]), np.nan)
+        todo = np.arange(len(x))
+        for k in (candidates, 3 * candidates):
+            if len(todo) == 0:
+                break
+            k = min(k, len(self.cells))
+            _, near = tree.query(x[todo], k=k)
+            near = near.reshape(len(todo), k)
+            origin = self.points[self.cells[near, 0]]  # (n, k, d)
+            lam = np.einsum("nkjd,nkd->nkj", self.grads[near][:, :, 1:], x[todo, None, :] - origin)
+            lam = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2)
+            inside = lam.min(axis=2) >= -tol
+            found = inside.any(axis=1)
+            first = inside.argmax(axis=1)
+            rows = np.flatnonzero(found)
+            cell[todo[rows]] = near[rows, first[rows]]
+            bary[todo[rows]] = lam[rows, first[rows]]
+            todo = todo[~found]
+        return cell, bary
+
     def basis_integrals(self):
         """∫ φ_i over Ω_h, shape (n,)."""
         nv = self.cells.shape[1]

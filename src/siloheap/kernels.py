@@ -2,8 +2,17 @@ r"""One explicit Euler step of the two-layer model on a masked grid: the hot pat
 
 .. math::
 
-    v^{n+1}_i = v^n_i + \Delta t\,\big(G_i - \gamma(\alpha - |Du_i|)\,v^n_i + f_i\big),
-    \qquad u^{n+1}_i = u^n_i + \Delta t\,\gamma(\alpha - |Du_i|)\,v^n_i .
+    v^{n+1}_i = \frac{v^n_i + \Delta t\,(G_i + f_i)}{1 + \Delta t\,e_i}, \qquad
+    u^{n+1}_i = u^n_i + \Delta t\, e_i\, v^{n+1}_i, \qquad e_i = \gamma(\alpha - |Du_i|),
+
+explicit in the transport G and pointwise implicit in the exchange e v (no system
+to solve). Σ|cell|(u + v) changes by exactly Δt Σ|cell| f, and the steady states —
+the discrete similarity solutions, where e_i v_i = G_i + f_i — are those of the
+paper's forward Euler step. Forward Euler in the exchange, though, is unstable where
+the heap is flat (walls, valleys, the staircase corners of a masked grid) unless
+Δt ≲ h²/(βV): there the two layers form a damped wave, v_t ≈ βV Δu, u_t ≈ γα v,
+whose only damping is the exchange itself (measured: the runs never stop at
+h = 0.001 in 1D, or at h = 0.0125 on a disk, for Δt at 0.1 h).
 
 Transport, per direction (SPEC §5):
 
@@ -146,11 +155,14 @@ def step_numpy(
     m = mask.astype(bool)
     grads = []
     transport_terms = []
-    rate = np.zeros_like(u)
+    outflow_rate = np.zeros_like(u)
+    laplacian = np.zeros_like(u)
     for axis, inv_h, inv_ext in ((1, inv_hx, inv_ext_x[None, :]), (0, inv_hy, inv_ext_y[:, None])):
         if u.shape[axis] == 1:
             continue
-        plus, minus, _ = _differences(u, m, inv_h, axis)
+        plus, minus, open_face = _differences(u, m, inv_h, axis)
+        faces = open_face.astype(float) + _shift(open_face.astype(float), -1, axis)
+        laplacian += faces * inv_h * inv_ext
         if slope == SLOPES.index("godunov"):
             grads.append(np.maximum(np.maximum(minus, -plus), 0.0))
         else:
@@ -160,23 +172,30 @@ def step_numpy(
             v_up_plus = np.where(plus > 0, v_next, v)
             v_up_minus = np.where(minus > 0, v, v_prev)
             transport_terms.append(beta * (v_up_plus * plus - v_up_minus * minus) * inv_ext)
-            rate += beta * (np.where(plus < 0, -plus, 0.0) + np.where(minus > 0, minus, 0.0)) * inv_ext
+            outflow_rate += beta * (np.where(plus < 0, -plus, 0.0) + np.where(minus > 0, minus, 0.0)) * inv_ext
         else:
             d = np.where(np.abs(plus) >= np.abs(minus), plus, minus)
             vd = v * d
             forward = _shift(vd, 1, axis) - vd
             backward = vd - _shift(vd, -1, axis)
             transport_terms.append(beta * np.where(d > 0, forward, backward) * inv_ext)
-            rate += beta * np.abs(d) * inv_ext
-    g2 = sum(g * g for g in grads) if grads else np.zeros_like(u)
-    slope_norm = np.sqrt(g2)
-    exchange = gamma * (alpha - slope_norm) * v
-    G = sum(transport_terms) if transport_terms else np.zeros_like(u)
-    du = np.where(m, dt * exchange, 0.0)
-    v_new = np.where(m, v + dt * (G + f - exchange), v)
+            outflow_rate += beta * np.abs(d) * inv_ext
+    slope_norm = np.sqrt(sum(g * g for g in grads))
+    exchange = gamma * (alpha - slope_norm)
+    G = sum(transport_terms)
+    v_new = np.where(m, (v + dt * (G + f)) / (1.0 + dt * exchange), v)
+    du = np.where(m, dt * exchange * v_new, 0.0)
     u_out[...] = u + du
     v_out[...] = v_new
-    rate += gamma * np.maximum(alpha - slope_norm, 0.0)
+    inv_h_norm = inv_hx if u.shape[0] == 1 else np.hypot(inv_hx, inv_hy)
+    v_pos = np.maximum(v_new, 0.0)
+    rate = np.maximum.reduce(
+        [
+            outflow_rate + np.maximum(-exchange, 0.0),
+            gamma * v_pos * inv_h_norm,
+            np.sqrt(gamma * alpha * beta * v_pos * laplacian),
+        ]
+    )
     big = np.inf
     rows = stats[:-1]
     rows[:, 0] = np.where(m, rate, -big).max(axis=1)
@@ -217,12 +236,36 @@ def _max(a, b):
 
 @numba.njit(inline="always", fastmath=FASTMATH)
 def _node(
-    uc, vc, ue, uw, un, us, ve, vw, vn, vs, oe, ow, on, os, fc, iex, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs
+    uc,
+    vc,
+    ue,
+    uw,
+    un,
+    us,
+    ve,
+    vw,
+    vn,
+    vs,
+    oe,
+    ow,
+    on,
+    os,
+    fc,
+    iex,
+    iey,
+    inv_hx,
+    inv_hy,
+    inv_h_norm,
+    alpha,
+    beta,
+    gamma,
+    dt,
+    maxabs,
 ):
     """Conservative upwind update of one node, branch-free.
 
     oe, ow, on, os are 1 for an open face (both nodes active) and 0 for a wall.
-    Returns the new u and v, the positivity rate and δu.
+    Returns the new u and v, the stability rate and δu.
     """
     dxp = (ue - uc) * inv_hx * oe
     dxm = (uc - uw) * inv_hx * ow
@@ -231,20 +274,32 @@ def _node(
     gx = _max(abs(dxm), abs(dxp)) if maxabs else _max(_max(dxm, -dxp), 0.0)
     gy = _max(abs(dym), abs(dyp)) if maxabs else _max(_max(dym, -dyp), 0.0)
     slope = np.sqrt(gx * gx + gy * gy)
-    exchange = gamma * (alpha - slope) * vc
     v_e = ve if dxp > 0 else vc
     v_w = vc if dxm > 0 else vw
     v_n = vn if dyp > 0 else vc
     v_s = vc if dym > 0 else vs
     transport = beta * ((v_e * dxp - v_w * dxm) * iex + (v_n * dyp - v_s * dym) * iey)
     outflow = (_max(-dxp, 0.0) + _max(dxm, 0.0)) * iex + (_max(-dyp, 0.0) + _max(dym, 0.0)) * iey
-    rate = beta * outflow + gamma * _max(alpha - slope, 0.0)
-    du = dt * exchange
-    return uc + du, vc + dt * ((transport + fc) - exchange), rate, du
+    exchange = gamma * (alpha - slope)
+    v_new = (vc + dt * (transport + fc)) / (1.0 + dt * exchange)
+    du = dt * exchange * v_new
+    laplacian = (oe + ow) * inv_hx * iex + (on + os) * inv_hy * iey
+    rate = _rate(beta * outflow + _max(-exchange, 0.0), v_new, laplacian, inv_h_norm, alpha, beta, gamma)
+    return uc + du, v_new, rate, du
+
+
+@numba.njit(inline="always", fastmath=FASTMATH)
+def _rate(outflow_rate, v_new, laplacian, inv_h_norm, alpha, beta, gamma):
+    """The node's stability rate: Δt times it must stay below 1 (see the module docstring)."""
+    v_pos = _max(v_new, 0.0)
+    wave = np.sqrt(gamma * alpha * beta * v_pos * laplacian)
+    return _max(_max(outflow_rate, gamma * v_pos * inv_h_norm), wave)
 
 
 @numba.njit(inline="always")
-def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs):
+def _edge(
+    j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
+):
     """_node at a node of the first or last column (a missing neighbour is a wall)."""
     nx = u.shape[1]
     ie = i + 1 if i < nx - 1 else i
@@ -256,7 +311,7 @@ def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamm
     os = m * hs * mask[js, i]
     return _node(
         u[j, i], v[j, i], u[j, ie], u[j, iw], u[jn, i], u[js, i], v[j, ie], v[j, iw], v[jn, i], v[js, i],
-        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs,
     )  # fmt: skip
 
 
@@ -272,6 +327,7 @@ def _row_conservative(
     inv_ext_y,
     inv_hx,
     inv_hy,
+    inv_h_norm,
     alpha,
     beta,
     gamma,
@@ -301,7 +357,26 @@ def _row_conservative(
     for i in (0, nx - 1):
         m = float(mask[j, i])
         u_new, v_new, rate, du = _edge(
-            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
+            j,
+            i,
+            u,
+            v,
+            f,
+            mask,
+            inv_ext_x,
+            iey,
+            inv_hx,
+            inv_hy,
+            inv_h_norm,
+            alpha,
+            beta,
+            gamma,
+            dt,
+            maxabs,
+            jn,
+            js,
+            hn,
+            hs,
         )
         du *= m
         u_out[j, i] = u[j, i] + du
@@ -321,7 +396,7 @@ def _row_conservative(
         vc = v[j, i]
         u_new, v_new, rate, du = _node(
             uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
-            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs,
         )  # fmt: skip
         du *= m
         v_new = vc + m * (v_new - vc)
@@ -354,7 +429,24 @@ def _row_conservative(
 
 @numba.njit(cache=True)
 def _row_node(
-    j, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, u_out, v_out, stats
+    j,
+    u,
+    v,
+    f,
+    mask,
+    inv_ext_x,
+    inv_ext_y,
+    inv_hx,
+    inv_hy,
+    inv_h_norm,
+    alpha,
+    beta,
+    gamma,
+    dt,
+    maxabs,
+    u_out,
+    v_out,
+    stats,
 ):
     """Update row j with the paper's node-based transport (scalar; for comparison only)."""
     ny, nx = u.shape
@@ -389,7 +481,7 @@ def _row_node(
             gx = max(max(dxm, -dxp), 0.0)
             gy = max(max(dym, -dyp), 0.0)
         slope = np.sqrt(gx * gx + gy * gy)
-        exchange = gamma * (alpha - slope) * vc
+        exchange = gamma * (alpha - slope)
         dx = _signed_maxabs(dxp, dxm)
         dy = _signed_maxabs(dyp, dym)
         # Du at the neighbour the formula reads (0 beyond a wall).
@@ -418,10 +510,12 @@ def _row_node(
                 other = v[j - 1, i] * _signed_maxabs(dym, ms)
             gyt = vc * dy - other
         transport = beta * (gxt * iex + gyt * iey)
-        rate = beta * (abs(dx) * iex + abs(dy) * iey) + gamma * max(alpha - slope, 0.0)
-        du = dt * exchange
-        v_new = vc + dt * ((transport + f[j, i]) - exchange)
+        v_new = (vc + dt * (transport + f[j, i])) / (1.0 + dt * exchange)
+        du = dt * exchange * v_new
         u_new = uc + du
+        laplacian = (open_e + open_w) * inv_hx * iex + (open_n + open_s) * inv_hy * iey
+        outflow_rate = beta * (abs(dx) * iex + abs(dy) * iey) + max(-exchange, 0.0)
+        rate = _rate(outflow_rate, v_new, laplacian, inv_h_norm, alpha, beta, gamma)
         u_out[j, i] = u_new
         v_out[j, i] = v_new
         rate_max = max(rate_max, rate)
@@ -468,16 +562,18 @@ def _rows(
     v_out,
     stats,
 ):
-    nx = u.shape[1]
+    ny, nx = u.shape
     maxabs = slope == 1
+    # Bound of the upwind Hamilton–Jacobi term's monotonicity coefficient Σ_k g_k/(h_k |Du|).
+    inv_h_norm = inv_hx if ny == 1 else np.sqrt(inv_hx * inv_hx + inv_hy * inv_hy)
     if transport == 0:
         ext_x = 1.0 / inv_ext_x
         rate_buf = np.empty(nx)
         du_buf = np.empty(nx)
         for j in range(start, stop):
             _row_conservative(
-                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-                u_out, v_out, stats, rate_buf, du_buf,
+                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt,
+                maxabs, u_out, v_out, stats, rate_buf, du_buf,
             )  # fmt: skip
     else:
         for j in range(start, stop):
@@ -491,6 +587,7 @@ def _rows(
                 inv_ext_y,
                 inv_hx,
                 inv_hy,
+                inv_h_norm,
                 alpha,
                 beta,
                 gamma,

@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from .case import Case
-from .domains import Interval
+from .compare import compare_runs
+from .domains import Disk, Interval, Rectangle
 from .evolution import EvolutionOptions, evolve
-from .exact import example1, similarity_1d
+from .exact import example1, example2, similarity_1d
 from .material import Material
 from .similarity import similarity
-from .sources import Box, Point
+from .sources import Ball, Box, Point
 
 __all__ = [
     "make_paper",
@@ -173,8 +174,120 @@ def write_table1(out, quick=False):
     return [md, path_csv]
 
 
+def figure_example2(out, quick=False):
+    """Example 2: f = δ at the centre of the unit disk; finite elements against the closed form."""
+    plotting = _plt()
+    h = 0.1 if quick else 0.02
+    case = Case(silo=Disk(1.0), source=[Point([0.0, 0.0], 1.0)], h=h)
+    fe = similarity(case, "fe")
+    fig = plotting.figure(figsize=(11, 8.6))
+    tri = fe.cells
+    plotting.surface(fig.add_subplot(2, 2, 1, projection="3d"), fe.points, tri, fe.U, title="U (P1)")
+    V_plot = np.minimum(fe.V, np.quantile(fe.V, 0.99))
+    plotting.level_lines(
+        fig.add_subplot(2, 2, 2), fe.points, tri, V_plot, title="level lines of V (clipped near r = 0)"
+    )
+    r = np.linspace(0.0, 1.0, 801)
+    U2, V2 = example2(r, 1.0, Material())
+    ax_u, ax_v = fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)
+    ax_u.plot(np.linalg.norm(fe.points, axis=1), fe.U, ".", ms=2, alpha=0.5, label=f"P1 nodes, h = {h:g}")
+    ax_u.plot(r, U2, "k-", label="exact")
+    centroids = np.linalg.norm(fe.points[fe.cells].mean(axis=1), axis=1)
+    ax_v.semilogy(centroids, fe.V_cells, ".", ms=2, alpha=0.5, label="P0 at centroids")
+    ax_v.semilogy(r[1:], V2[1:], "k-", label="exact")
+    for ax, name in ((ax_u, "U"), (ax_v, "V")):
+        ax.set_xlabel("r")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("Example 2: point source at the centre of the unit disk")
+    path = Path(out) / "fig_example2.png"
+    plotting.save(fig, path)
+    return [path]
+
+
+def _square_case(source, quick, **options):
+    h = 0.05 if quick else 0.01
+    return Case(silo=Rectangle((1.0, 1.0)), source=source, h=h, evolution=EvolutionOptions(**options))
+
+
+def _similarity_vs_evolution(out, name, source, title, quick):
+    plotting = _plt()
+    case = _square_case(source, quick)
+    fe, fd, errors = compare_runs(case)
+    plotting.plot_rows(
+        [fe, fd],
+        Path(out) / name,
+        ["similarity (FE)", "asymptotic profile (FD)"],
+        title=f"{title}; N = {case.grid.shape[1]}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
+        f"‖v^e − v^d‖∞ = {errors['v_err']:.2e} (FD stopped at t = {fd.t:.1f})",
+    )
+    return [Path(out) / name]
+
+
+def figure_square_center_ball(out, quick=False):
+    """The square with a small central ball: FE similarity solution above, stopped FD below."""
+    return _similarity_vs_evolution(
+        out, "fig_square_center_ball.png", [Ball([0.5, 0.5], 0.1, 1.0)], "f = 1 on B((0.5, 0.5), 0.1)", quick
+    )
+
+
+def figure_square_two_balls(out, quick=False):
+    """The square with two disjoint balls of different intensities: FE above, FD below."""
+    source = [Ball([0.3, 0.3], 0.1, 1.0), Ball([0.7, 0.65], 0.1, 0.5)]
+    return _similarity_vs_evolution(out, "fig_square_two_balls.png", source, "f = 1 and 0.5 on two balls", quick)
+
+
+#: Times of the growing heap in the square.
+GROWTH_TIMES_2D = (1.0, 3.0, 6.0, 12.0)
+
+
+def figure_growing_square(out, quick=False):
+    """The heap growing in the square from the central ball, at four successive times."""
+    plotting = _plt()
+    case = _square_case([Ball([0.5, 0.5], 0.1, 1.0)], quick, snapshots=GROWTH_TIMES_2D, t_max=GROWTH_TIMES_2D[-1])
+    run = evolve(case)
+    tri = plotting.grid_triangulation(run)
+    fig = plotting.figure(figsize=(16, 4.2))
+    top = float(run.snapshot_u.max())
+    for k, (t, u) in enumerate(zip(run.snapshot_t, run.snapshot_u)):
+        ax = fig.add_subplot(1, len(run.snapshot_t), k + 1, projection="3d")
+        plotting.surface(ax, run.points, tri, u, title=f"u at t = {t:g}")
+        ax.set_zlim(0.0, top)
+    path = Path(out) / "fig_growing_square.png"
+    plotting.save(fig, path)
+    return [path]
+
+
+#: Frames of the cylinder animation.
+ANIMATION_FRAMES = 40
+
+
+def animation_cylinder(out, quick=False):
+    """A GIF of a heap growing in a cylindrical silo from an off-centre inlet."""
+    plotting = _plt()
+    h = 0.1 if quick else 0.02
+    times = tuple(np.linspace(0.25, 20.0, 8 if quick else ANIMATION_FRAMES).round(6))
+    options = EvolutionOptions(snapshots=times, t_max=times[-1])
+    case = Case(silo=Disk(1.0), source=[Ball([0.35, 0.0], 0.12, 1.0)], h=h, evolution=options)
+    run = evolve(case)
+    path = Path(out) / "cylinder.gif"
+    plotting.animate_evolution(run, path, title="cylindrical silo")
+    return [path]
+
+
 #: Every experiment of ``siloheap paper``, in order.
-FIGURES = (figure_example1, figure_growing_heaps_1d, figure_small_source, write_table1)
+FIGURES = (
+    figure_example1,
+    figure_growing_heaps_1d,
+    figure_small_source,
+    figure_example2,
+    figure_square_center_ball,
+    figure_square_two_balls,
+    figure_growing_square,
+    write_table1,
+    animation_cylinder,
+)
 
 
 def make_paper(out, quick=False):

@@ -7,7 +7,17 @@
 
 import numpy as np
 
-__all__ = ["plot_result", "profile_axes", "surface", "level_lines", "grid_triangulation", "figure"]
+__all__ = [
+    "plot_result",
+    "plot_rows",
+    "profile_axes",
+    "surface",
+    "level_lines",
+    "grid_triangulation",
+    "figure",
+    "save",
+    "animate_evolution",
+]
 
 
 def _pyplot():
@@ -110,3 +120,43 @@ def plot_result(result, path, title=None):
     if title:
         fig.suptitle(title)
     save(fig, path)
+
+
+def plot_rows(results, path, row_titles, title=None):
+    """One row per 2D result: a surface of its standing layer and level lines of its rolling layer."""
+    fig = figure(figsize=(11, 4.3 * len(results)))
+    for k, (result, name) in enumerate(zip(results, row_titles)):
+        upper, lower, name_u, name_v = _layers(result)
+        ax_u = fig.add_subplot(len(results), 2, 2 * k + 1, projection="3d")
+        ax_v = fig.add_subplot(len(results), 2, 2 * k + 2)
+        tri = _triangles(result)
+        surface(ax_u, result.points, tri, upper, title=f"{name}: {name_u}")
+        level_lines(ax_v, result.points, tri, lower, title=f"{name}: level lines of {name_v}")
+    if title:
+        fig.suptitle(title)
+    save(fig, path)
+
+
+def animate_evolution(result, path, title="", fps=8):
+    """A GIF of the standing layer's surface at the snapshots of a 2D evolution result."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    tri = grid_triangulation(result)
+    fig = figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    top = float(result.snapshot_u.max())
+
+    def draw(k):
+        ax.clear()
+        ax.plot_trisurf(
+            result.points[:, 0], result.points[:, 1], result.snapshot_u[k], triangles=tri, cmap="viridis",
+            vmin=0.0, vmax=top, linewidth=0,
+        )  # fmt: skip
+        ax.set_zlim(0.0, top)
+        ax.set_title(f"{title}  t = {result.snapshot_t[k]:.2f}")
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+
+    animation = FuncAnimation(fig, draw, frames=len(result.snapshot_t))
+    animation.save(path, writer=PillowWriter(fps=fps))
+    _pyplot().close(fig)
