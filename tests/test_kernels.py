@@ -65,7 +65,7 @@ def test_conservative_step_conserves_mass_and_bound_keeps_v_positive():
     u1, v1 = np.empty(shape), np.empty(shape)
     step = kernels.numba_step(shape)
     step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, 0.0, 0, 0, u1, v1, stats)
-    rate = stats[-1, 0]
+    rate = kernels.stability_rate(stats[-1, 0], stats[-1, 7], 10.0, 10.0, 2, 1.0, 1.0, 1.0)
     dt = 1.0 / rate
     step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, dt, 0, 0, u1, v1, stats)
     before, after = (vol * (u + v)).sum(), (vol * (u1 + v1)).sum()

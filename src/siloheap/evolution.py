@@ -308,7 +308,10 @@ class Evolution:
                         state.u, state.v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._inv_h, self._inv_h,
                         mat.alpha, mat.beta, mat.gamma, dt, self._flags[0], self._flags[1], u_new, v_new, stats,
                     )  # fmt: skip
-                    rate_now, du_min, du_max, du_sum, v_min, bad, du_vol = total.tolist()
+                    outflow, du_min, du_max, du_sum, v_min, bad, du_vol, v_max = total.tolist()
+                    rate_now = kernels.stability_rate(
+                        outflow, v_max, self._inv_h, self._inv_h, g.dim, mat.alpha, mat.beta, mat.gamma
+                    )
                     poured = state.poured + dt * mass_rate
                     if bad > 0 or not math.isfinite(poured):
                         raise EvolutionError(

@@ -12,6 +12,8 @@ on it.
 Arrays on the grid have shape (Ny, Nx), x varying fastest; a 1D grid has Ny = 1.
 """
 
+from functools import cached_property
+
 import numpy as np
 
 from .errors import CaseError
@@ -99,7 +101,7 @@ class Grid:
         """Number of active nodes."""
         return len(self.index)
 
-    @property
+    @cached_property
     def area(self):
         """Measure of the discrete silo: the sum of the control volumes."""
         return float(self.volume.sum())

@@ -1,4 +1,4 @@
-r"""One explicit Euler step of the two-layer model on a masked grid: the hot path.
+r"""One step of the two-layer model on a masked grid: the hot path.
 
 .. math::
 
@@ -11,8 +11,8 @@ the discrete similarity solutions, where e_i v_i = G_i + f_i — are those of th
 paper's forward Euler step. Forward Euler in the exchange, though, is unstable where
 the heap is flat (walls, valleys, the staircase corners of a masked grid) unless
 Δt ≲ h²/(βV): there the two layers form a damped wave, v_t ≈ βV Δu, u_t ≈ γα v,
-whose only damping is the exchange itself (measured: the runs never stop at
-h = 0.001 in 1D, or at h = 0.0125 on a disk, for Δt at 0.1 h).
+whose only damping is the exchange itself (measured: runs never stopped at
+h = 0.001 in 1D, or at h = 0.0125 on a disk, with Δt at 0.1 h).
 
 Transport, per direction (SPEC §5):
 
@@ -23,42 +23,75 @@ Transport, per direction (SPEC §5):
 * ``node``: the paper's node-based formula, :math:`G_i = \beta(v_{i+1}Du_{i+1} -
   v_iDu_i)/|cell_i|` if :math:`Du_i > 0`, else :math:`\beta(v_iDu_i -
   v_{i-1}Du_{i-1})/|cell_i|`, with :math:`Du` the one-sided difference of larger
-  absolute value. It is not conservative; it is kept for comparison.
+  absolute value. It is neither conservative nor positive; it is kept for comparison.
 
 Slope in the exchange term, per direction, combined as :math:`\sqrt{g_x^2 + g_y^2}`:
 ``godunov`` :math:`g = \max(D^-u, -D^+u, 0)` (default) or ``maxabs``
 :math:`g = \max(|D^-u|, |D^+u|)` (the paper's). A difference across a wall is 0,
 which is the homogeneous Neumann condition.
 
-The step also measures, on the state it starts from, the positivity rate
-:math:`\beta\sum_{out}|s|/|cell| + \gamma\max(\alpha - |Du|, 0)` (v stays ≥ 0 when
-Δt times it is ≤ 1), and on the growth δu = u^{n+1} − u^n its min, max and sum, the
-min of v^{n+1} and the number of non-finite new values — everything the time loop
-needs, in the same pass over memory.
+The step also returns, per row and for the whole grid, what the time loop needs, in
+the same pass over memory: the largest outflow-and-erosion rate
+:math:`\beta\sum_{out}|s|/|cell| + \gamma\max(|Du| - \alpha, 0)` of the state it
+starts from (v^{n+1} ≥ 0 when Δt times it is ≤ 1), the largest v^{n+1} (for the
+other two stability rates, see :func:`stability_rate`), the min, max and sum of the
+growth δu = u^{n+1} − u^n and Σ|cell| δu, the min of v^{n+1}, and whether a new
+value is not finite.
 
 :func:`step_numpy` is the readable reference; :func:`numba_step` returns its compiled
 twin (parallel over rows on large grids; compiled on first use and cached on disk).
 Both take arrays and scalars only, and write into ``u_out``, ``v_out`` and ``stats``.
-This module imports numba: the rest of the package imports it only when an
-evolution is built, so that ``import siloheap`` stays light.
 
 References
 ----------
 Finzi Vita, MASCOT 2015, §4; SPEC §5.
 """
 
+import math
+
 import numba
 import numpy as np
 
-__all__ = ["TRANSPORTS", "SLOPES", "N_STATS", "step_numpy", "numba_step"]
+__all__ = ["TRANSPORTS", "SLOPES", "N_STATS", "STATS", "step_numpy", "numba_step", "stability_rate"]
 
 #: Transport formulas and slope choices: the integer flag a kernel takes is the
 #: position of the name here.
 TRANSPORTS = ("conservative", "node")
 SLOPES = ("godunov", "maxabs")
-#: Per-row statistics: rate max, δu min, δu max, δu sum, v^{n+1} min, a non-finite
-#: flag (1 when a new value in the row is NaN or infinite), Σ |cell| δu.
-N_STATS = 7
+#: The statistics a step writes for each row (and, in the last row, for the grid).
+STATS = ("outflow_max", "du_min", "du_max", "du_sum", "v_min", "not_finite", "du_volume", "v_max")
+N_STATS = len(STATS)
+
+
+def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
+    """The grid's stability rate: the time loop keeps Δt times it below 1.
+
+    The largest of
+
+    * the outflow-and-erosion rate, measured by the step (v stays ≥ 0);
+    * γ v_max |1/h| — the upwind Hamilton–Jacobi term u_t = γv(α − |∇u|) is monotone
+      (its coefficients Σ_k g_k/(h_k|Du|) are at most |1/h| = √(Σ_k 1/h_k²));
+    * √(γαβ v_max Λ), Λ = 2 Σ_k 1/h_k², the largest eigenvalue of the grid's Laplacian
+      bounded node by node — the frequency of the damped wave of flat regions, which
+      the step follows stably for Δt below about 2 over it.
+
+    Parameters
+    ----------
+    outflow_max, v_max : float
+        From the step's statistics.
+    inv_hx, inv_hy : float
+        1 / grid spacing.
+    dim : int
+        1 or 2 (inv_hy is not used in 1D).
+    alpha, beta, gamma : float
+
+    Returns
+    -------
+    float
+    """
+    inv_h2 = inv_hx * inv_hx + (inv_hy * inv_hy if dim == 2 else 0.0)
+    v_max = max(v_max, 0.0)
+    return max(outflow_max, gamma * v_max * math.sqrt(inv_h2), math.sqrt(2.0 * gamma * alpha * beta * v_max * inv_h2))
 
 
 def _reduce_rows_numpy(stats):
@@ -72,10 +105,11 @@ def _reduce_rows_numpy(stats):
         rows[:, 4].min(),
         rows[:, 5].max(),
         rows[:, 6].sum(),
+        rows[:, 7].max(),
     ]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _reduce_rows(stats):
     """Compiled twin of :func:`_reduce_rows_numpy`."""
     ny = stats.shape[0] - 1
@@ -90,11 +124,11 @@ def _reduce_rows(stats):
         total[4] = min(total[4], row[4])
         total[5] = max(total[5], row[5])
         total[6] += row[6]
+        total[7] = max(total[7], row[7])
 
 
 def _differences(u, mask, inv_h, axis):
     """One-sided differences D⁺u, D⁻u along an axis, 0 across walls; each (Ny, Nx)."""
-    ny, nx = u.shape
     plus = np.zeros_like(u)
     open_face = mask & np.roll(mask, -1, axis=axis)
     if axis == 1:
@@ -108,7 +142,7 @@ def _differences(u, mask, inv_h, axis):
         minus[:, 0] = 0.0
     else:
         minus[0, :] = 0.0
-    return plus, minus, open_face
+    return plus, minus
 
 
 def _shift(a, offset, axis):
@@ -150,61 +184,48 @@ def step_numpy(
     u_out, v_out : ndarray, shape (Ny, Nx)
         Receive the state at step n + 1.
     stats : ndarray, shape (Ny + 1, N_STATS)
-        Receives the statistics of each row, and in its last row those of the grid.
+        Receives the statistics (:data:`STATS`) of each row, and in its last row
+        those of the grid.
     """
     m = mask.astype(bool)
-    grads = []
-    transport_terms = []
-    outflow_rate = np.zeros_like(u)
-    laplacian = np.zeros_like(u)
+    grads, transport_terms = [], []
+    outflow = np.zeros_like(u)
     for axis, inv_h, inv_ext in ((1, inv_hx, inv_ext_x[None, :]), (0, inv_hy, inv_ext_y[:, None])):
         if u.shape[axis] == 1:
             continue
-        plus, minus, open_face = _differences(u, m, inv_h, axis)
-        faces = open_face.astype(float) + _shift(open_face.astype(float), -1, axis)
-        laplacian += faces * inv_h * inv_ext
+        plus, minus = _differences(u, m, inv_h, axis)
         if slope == SLOPES.index("godunov"):
             grads.append(np.maximum(np.maximum(minus, -plus), 0.0))
         else:
             grads.append(np.maximum(np.abs(minus), np.abs(plus)))
         if transport == TRANSPORTS.index("conservative"):
-            v_next, v_prev = _shift(v, 1, axis), _shift(v, -1, axis)
-            v_up_plus = np.where(plus > 0, v_next, v)
-            v_up_minus = np.where(minus > 0, v, v_prev)
+            v_up_plus = np.where(plus > 0, _shift(v, 1, axis), v)
+            v_up_minus = np.where(minus > 0, v, _shift(v, -1, axis))
             transport_terms.append(beta * (v_up_plus * plus - v_up_minus * minus) * inv_ext)
-            outflow_rate += beta * (np.where(plus < 0, -plus, 0.0) + np.where(minus > 0, minus, 0.0)) * inv_ext
+            outflow += beta * (np.where(plus < 0, -plus, 0.0) + np.where(minus > 0, minus, 0.0)) * inv_ext
         else:
             d = np.where(np.abs(plus) >= np.abs(minus), plus, minus)
             vd = v * d
             forward = _shift(vd, 1, axis) - vd
             backward = vd - _shift(vd, -1, axis)
             transport_terms.append(beta * np.where(d > 0, forward, backward) * inv_ext)
-            outflow_rate += beta * np.abs(d) * inv_ext
-    slope_norm = np.sqrt(sum(g * g for g in grads))
-    exchange = gamma * (alpha - slope_norm)
-    G = sum(transport_terms)
-    v_new = np.where(m, (v + dt * (G + f)) / (1.0 + dt * exchange), v)
+            outflow += beta * np.abs(d) * inv_ext
+    exchange = gamma * (alpha - np.sqrt(sum(g * g for g in grads)))
+    v_new = np.where(m, (v + dt * (sum(transport_terms) + f)) / (1.0 + dt * exchange), v)
     du = np.where(m, dt * exchange * v_new, 0.0)
     u_out[...] = u + du
     v_out[...] = v_new
-    inv_h_norm = inv_hx if u.shape[0] == 1 else np.hypot(inv_hx, inv_hy)
-    v_pos = np.maximum(v_new, 0.0)
-    rate = np.maximum.reduce(
-        [
-            outflow_rate + np.maximum(-exchange, 0.0),
-            gamma * v_pos * inv_h_norm,
-            np.sqrt(gamma * alpha * beta * v_pos * laplacian),
-        ]
-    )
+    outflow += np.maximum(-exchange, 0.0)
     big = np.inf
     rows = stats[:-1]
-    rows[:, 0] = np.where(m, rate, -big).max(axis=1)
+    rows[:, 0] = np.where(m, outflow, 0.0).max(axis=1)
     rows[:, 1] = np.where(m, du, big).min(axis=1)
     rows[:, 2] = np.where(m, du, -big).max(axis=1)
-    rows[:, 3] = np.where(m, du, 0.0).sum(axis=1)
+    rows[:, 3] = du.sum(axis=1)
     rows[:, 4] = np.where(m, v_new, big).min(axis=1)
     rows[:, 5] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
     rows[:, 6] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+    rows[:, 7] = np.where(m, v_new, -big).max(axis=1)
     _reduce_rows_numpy(stats)
 
 
@@ -216,7 +237,9 @@ PARALLEL_MIN_NODES = 16384
 CHUNKS = 16
 #: Floating-point freedoms of the compiled step: reassociation and contraction let
 #: the interior loop run in SIMD lanes (results differ from the numpy twin by
-#: round-off). No "no-NaN/no-inf" assumption: the step must still see them.
+#: round-off). No "no-NaN/no-inf" assumption: the step must still see them. The
+#: kernels also use numpy's error model (IEEE division without a ZeroDivisionError
+#: branch), without which no loop that divides is vectorised.
 FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
 
 
@@ -228,44 +251,20 @@ def numba_step(shape):
     return _step_parallel if shape[0] * shape[1] >= PARALLEL_MIN_NODES and shape[0] > 1 else _step_serial
 
 
-@numba.njit(inline="always", fastmath=FASTMATH)
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _max(a, b):
     # A bare select: numba's max() handles NaN with branches that stop the SIMD loop.
     return a if a > b else b
 
 
-@numba.njit(inline="always", fastmath=FASTMATH)
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _node(
-    uc,
-    vc,
-    ue,
-    uw,
-    un,
-    us,
-    ve,
-    vw,
-    vn,
-    vs,
-    oe,
-    ow,
-    on,
-    os,
-    fc,
-    iex,
-    iey,
-    inv_hx,
-    inv_hy,
-    inv_h_norm,
-    alpha,
-    beta,
-    gamma,
-    dt,
-    maxabs,
+    uc, vc, ue, uw, un, us, ve, vw, vn, vs, oe, ow, on, os, fc, iex, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs
 ):
     """Conservative upwind update of one node, branch-free.
 
     oe, ow, on, os are 1 for an open face (both nodes active) and 0 for a wall.
-    Returns the new u and v, the stability rate and δu.
+    Returns the new u and v, the outflow-and-erosion rate and δu.
     """
     dxp = (ue - uc) * inv_hx * oe
     dxm = (uc - uw) * inv_hx * ow
@@ -273,33 +272,20 @@ def _node(
     dym = (uc - us) * inv_hy * os
     gx = _max(abs(dxm), abs(dxp)) if maxabs else _max(_max(dxm, -dxp), 0.0)
     gy = _max(abs(dym), abs(dyp)) if maxabs else _max(_max(dym, -dyp), 0.0)
-    slope = np.sqrt(gx * gx + gy * gy)
+    exchange = gamma * (alpha - np.sqrt(gx * gx + gy * gy))
     v_e = ve if dxp > 0 else vc
     v_w = vc if dxm > 0 else vw
     v_n = vn if dyp > 0 else vc
     v_s = vc if dym > 0 else vs
     transport = beta * ((v_e * dxp - v_w * dxm) * iex + (v_n * dyp - v_s * dym) * iey)
     outflow = (_max(-dxp, 0.0) + _max(dxm, 0.0)) * iex + (_max(-dyp, 0.0) + _max(dym, 0.0)) * iey
-    exchange = gamma * (alpha - slope)
     v_new = (vc + dt * (transport + fc)) / (1.0 + dt * exchange)
     du = dt * exchange * v_new
-    laplacian = (oe + ow) * inv_hx * iex + (on + os) * inv_hy * iey
-    rate = _rate(beta * outflow + _max(-exchange, 0.0), v_new, laplacian, inv_h_norm, alpha, beta, gamma)
-    return uc + du, v_new, rate, du
+    return uc + du, v_new, beta * outflow + _max(-exchange, 0.0), du
 
 
-@numba.njit(inline="always", fastmath=FASTMATH)
-def _rate(outflow_rate, v_new, laplacian, inv_h_norm, alpha, beta, gamma):
-    """The node's stability rate: Δt times it must stay below 1 (see the module docstring)."""
-    v_pos = _max(v_new, 0.0)
-    wave = np.sqrt(gamma * alpha * beta * v_pos * laplacian)
-    return _max(_max(outflow_rate, gamma * v_pos * inv_h_norm), wave)
-
-
-@numba.njit(inline="always")
-def _edge(
-    j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
-):
+@numba.njit(inline="always", error_model="numpy")
+def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs):
     """_node at a node of the first or last column (a missing neighbour is a wall)."""
     nx = u.shape[1]
     ie = i + 1 if i < nx - 1 else i
@@ -311,39 +297,70 @@ def _edge(
     os = m * hs * mask[js, i]
     return _node(
         u[j, i], v[j, i], u[j, ie], u[j, iw], u[jn, i], u[js, i], v[j, ie], v[j, iw], v[jn, i], v[js, i],
-        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs,
+        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
     )  # fmt: skip
 
 
-@numba.njit(fastmath=FASTMATH)
+_LOW_BITS = np.int64(0x7FFFFFFFFFFFFFFF)
+_INT_MIN = np.int64(-0x8000000000000000)
+_NEG_INF_BITS = np.array(-np.inf).view(np.int64)[()]
+#: The order key of −∞: the start of every maximum (an empty row's maximum is −∞).
+_KEY_NEG_INF = np.int64(_NEG_INF_BITS ^ ((_NEG_INF_BITS >> 63) & _LOW_BITS))
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _order_key(bits):
+    """An int64 that orders like the double whose bits it is (an involution).
+
+    Positive doubles already order like their bits; flipping the 63 low bits of the
+    negative ones reverses theirs. The compiler vectorises integer maxima, not
+    floating-point ones.
+    """
+    return bits ^ ((bits >> 63) & _LOW_BITS)
+
+
+@numba.njit(fastmath=FASTMATH, error_model="numpy")
+def _maximum(values, n):
+    """max(values[:n]) through integer keys (vectorised); overwrites values[0]."""
+    keys = values.view(np.int64)
+    best = _KEY_NEG_INF
+    for i in range(n):
+        key = _order_key(keys[i])
+        best = key if key > best else best
+    keys[0] = _order_key(best)
+    return values[0]
+
+
+@numba.njit(fastmath=FASTMATH, error_model="numpy")
+def _extremes(values, mask, scratch):
+    """(min, max) of values over the nodes where mask ≠ 0, through integer keys."""
+    keys = values.view(np.int64)
+    low, high = _KEY_NEG_INF, _KEY_NEG_INF
+    for i in range(values.size):
+        key = _order_key(keys[i])
+        active = mask[i] != 0
+        high = key if active and key > high else high
+        flipped = _order_key(keys[i] ^ _INT_MIN)  # the key of −value
+        low = flipped if active and flipped > low else low
+    out = scratch.view(np.int64)
+    out[0] = _order_key(low)
+    out[1] = _order_key(high)
+    return -scratch[0], scratch[1]
+
+
+@numba.njit(fastmath=FASTMATH, error_model="numpy")
 def _row_conservative(
-    j,
-    u,
-    v,
-    f,
-    mask,
-    inv_ext_x,
-    ext_x,
-    inv_ext_y,
-    inv_hx,
-    inv_hy,
-    inv_h_norm,
-    alpha,
-    beta,
-    gamma,
-    dt,
-    maxabs,
-    u_out,
-    v_out,
-    stats,
-    rate_buf,
-    du_buf,
-):
+    j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    u_out, v_out, stats, s_rate, s_du, s_mdu,
+):  # fmt: skip
     """Update row j with the conservative transport and write its statistics to stats[j].
 
     The interior columns run in one branch-free loop that the compiler vectorises;
-    the two end columns go through :func:`_edge`; the min/max statistics are taken
-    in a second pass over the row (rate_buf, du_buf: scratch of length Nx).
+    the two end columns go through :func:`_edge`. The min/max statistics go through
+    three scratch rows of length Nx — the rate, δu and −δu of each node, with −∞ (0
+    for the rate) at inactive nodes — and the new row of v, whose extremes a second,
+    integer-keyed pass takes. (Separate 1D arrays: the compiler vectorises none of
+    this through 2D ones.)
     """
     ny, nx = u.shape
     jn = min(j + 1, ny - 1)
@@ -357,35 +374,16 @@ def _row_conservative(
     for i in (0, nx - 1):
         m = float(mask[j, i])
         u_new, v_new, rate, du = _edge(
-            j,
-            i,
-            u,
-            v,
-            f,
-            mask,
-            inv_ext_x,
-            iey,
-            inv_hx,
-            inv_hy,
-            inv_h_norm,
-            alpha,
-            beta,
-            gamma,
-            dt,
-            maxabs,
-            jn,
-            js,
-            hn,
-            hs,
+            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
         )
         du *= m
+        v_new = v[j, i] + m * (v_new - v[j, i])
         u_out[j, i] = u[j, i] + du
-        v_out[j, i] = v[j, i] + m * (v_new - v[j, i])
-        rate_buf[i] = rate * m
-        du_buf[i] = du
+        v_out[j, i] = v_new
+        _scratch(s_rate, s_du, s_mdu, i, m, rate, du)
         du_sum += du
         du_vol += du * ext_x[i]
-        check += u_out[j, i] + v_out[j, i]
+        check += u_out[j, i] + v_new
     for i in range(1, nx - 1):
         m = float(mask[j, i])
         oe = m * mask[j, i + 1]
@@ -396,66 +394,52 @@ def _row_conservative(
         vc = v[j, i]
         u_new, v_new, rate, du = _node(
             uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
-            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt, maxabs,
+            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
         )  # fmt: skip
         du *= m
         v_new = vc + m * (v_new - vc)
         u_out[j, i] = uc + du
         v_out[j, i] = v_new
-        rate_buf[i] = rate * m
-        du_buf[i] = du
+        _scratch(s_rate, s_du, s_mdu, i, m, rate, du)
         du_sum += du
         du_vol += du * ext_x[i]
         check += u_new * m + v_new
-    rate_max = -np.inf
-    du_min = np.inf
-    du_max = -np.inf
-    v_min = np.inf
-    for i in range(nx):
-        if mask[j, i]:
-            rate_max = _max(rate_buf[i], rate_max)
-            du_min = -_max(-du_buf[i], -du_min)
-            du_max = _max(du_buf[i], du_max)
-            v_min = -_max(-v_out[j, i], -v_min)
-    stats[j, 0] = rate_max
-    stats[j, 1] = du_min
-    stats[j, 2] = du_max
+    stats[j, 0] = _maximum(s_rate, nx)
+    stats[j, 1] = -_maximum(s_mdu, nx)
+    stats[j, 2] = _maximum(s_du, nx)
     stats[j, 3] = du_sum
-    stats[j, 4] = v_min
+    stats[j, 4], stats[j, 7] = _extremes(v_out[j], mask[j], s_rate)
     # A NaN or an infinity anywhere in the row makes the sum non-finite.
     stats[j, 5] = 0.0 if np.isfinite(check) else 1.0
     stats[j, 6] = du_vol / iey
 
 
-@numba.njit(cache=True)
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _scratch(s_rate, s_du, s_mdu, i, m, rate, du):
+    active = m > 0.0
+    s_rate[i] = rate * m
+    s_du[i] = du if active else -np.inf
+    s_mdu[i] = -du if active else -np.inf
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _signed_maxabs(plus, minus):
+    return plus if abs(plus) >= abs(minus) else minus
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _row_node(
-    j,
-    u,
-    v,
-    f,
-    mask,
-    inv_ext_x,
-    inv_ext_y,
-    inv_hx,
-    inv_hy,
-    inv_h_norm,
-    alpha,
-    beta,
-    gamma,
-    dt,
-    maxabs,
-    u_out,
-    v_out,
-    stats,
+    j, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, u_out, v_out, stats
 ):
     """Update row j with the paper's node-based transport (scalar; for comparison only)."""
     ny, nx = u.shape
-    rate_max = -np.inf
+    rate_max = 0.0  # rates are ≥ 0; a row without active nodes reports 0
     du_min = np.inf
     du_max = -np.inf
     du_sum = 0.0
     du_vol = 0.0
     v_min = np.inf
+    v_max = -np.inf
     bad = 0.0
     iey = inv_ext_y[j]
     for i in range(nx):
@@ -480,8 +464,7 @@ def _row_node(
         else:
             gx = max(max(dxm, -dxp), 0.0)
             gy = max(max(dym, -dyp), 0.0)
-        slope = np.sqrt(gx * gx + gy * gy)
-        exchange = gamma * (alpha - slope)
+        exchange = gamma * (alpha - np.sqrt(gx * gx + gy * gy))
         dx = _signed_maxabs(dxp, dxm)
         dy = _signed_maxabs(dyp, dym)
         # Du at the neighbour the formula reads (0 beyond a wall).
@@ -513,17 +496,15 @@ def _row_node(
         v_new = (vc + dt * (transport + f[j, i])) / (1.0 + dt * exchange)
         du = dt * exchange * v_new
         u_new = uc + du
-        laplacian = (open_e + open_w) * inv_hx * iex + (open_n + open_s) * inv_hy * iey
-        outflow_rate = beta * (abs(dx) * iex + abs(dy) * iey) + max(-exchange, 0.0)
-        rate = _rate(outflow_rate, v_new, laplacian, inv_h_norm, alpha, beta, gamma)
         u_out[j, i] = u_new
         v_out[j, i] = v_new
-        rate_max = max(rate_max, rate)
+        rate_max = max(rate_max, beta * (abs(dx) * iex + abs(dy) * iey) + max(-exchange, 0.0))
         du_min = min(du_min, du)
         du_max = max(du_max, du)
         du_sum += du
         du_vol += du / iex
         v_min = min(v_min, v_new)
+        v_max = max(v_max, v_new)
         if not (np.isfinite(v_new) and np.isfinite(u_new)):
             bad = 1.0
     stats[j, 0] = rate_max
@@ -533,73 +514,33 @@ def _row_node(
     stats[j, 4] = v_min
     stats[j, 5] = bad
     stats[j, 6] = du_vol / iey
+    stats[j, 7] = v_max
 
 
-@numba.njit(inline="always")
-def _signed_maxabs(plus, minus):
-    return plus if abs(plus) >= abs(minus) else minus
-
-
-@numba.njit(inline="always")
+@numba.njit(inline="always", error_model="numpy")
 def _rows(
-    start,
-    stop,
-    u,
-    v,
-    f,
-    mask,
-    inv_ext_x,
-    inv_ext_y,
-    inv_hx,
-    inv_hy,
-    alpha,
-    beta,
-    gamma,
-    dt,
-    transport,
-    slope,
-    u_out,
-    v_out,
-    stats,
-):
-    ny, nx = u.shape
+    start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope,
+    u_out, v_out, stats,
+):  # fmt: skip
+    nx = u.shape[1]
     maxabs = slope == 1
-    # Bound of the upwind Hamilton–Jacobi term's monotonicity coefficient Σ_k g_k/(h_k |Du|).
-    inv_h_norm = inv_hx if ny == 1 else np.sqrt(inv_hx * inv_hx + inv_hy * inv_hy)
     if transport == 0:
         ext_x = 1.0 / inv_ext_x
-        rate_buf = np.empty(nx)
-        du_buf = np.empty(nx)
+        s_rate, s_du, s_mdu = np.empty(nx), np.empty(nx), np.empty(nx)
         for j in range(start, stop):
             _row_conservative(
-                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, inv_h_norm, alpha, beta, gamma, dt,
-                maxabs, u_out, v_out, stats, rate_buf, du_buf,
+                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+                u_out, v_out, stats, s_rate, s_du, s_mdu,
             )  # fmt: skip
     else:
         for j in range(start, stop):
             _row_node(
-                j,
-                u,
-                v,
-                f,
-                mask,
-                inv_ext_x,
-                inv_ext_y,
-                inv_hx,
-                inv_hy,
-                inv_h_norm,
-                alpha,
-                beta,
-                gamma,
-                dt,
-                maxabs,
-                u_out,
-                v_out,
-                stats,
-            )
+                j, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+                u_out, v_out, stats,
+            )  # fmt: skip
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _step_parallel(
     u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
 ):
@@ -613,7 +554,7 @@ def _step_parallel(
     _reduce_rows(stats)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _step_serial(
     u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
 ):

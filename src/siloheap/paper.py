@@ -31,6 +31,7 @@ __all__ = [
     "figure_small_source",
     "write_table1",
     "table1_markdown",
+    "run_example",
 ]
 
 #: The three supports of the 1D growing-heap figure: (label, [(lower, upper, intensity), ...]).
@@ -288,6 +289,20 @@ FIGURES = (
     write_table1,
     animation_cylinder,
 )
+
+
+def run_example(figure, argv=None):
+    """Command line of an ``examples/`` script: ``[--out DIR] [--quick]``; prints the files written."""
+    import argparse
+
+    doc = (figure.__doc__ or "").strip().splitlines()
+    parser = argparse.ArgumentParser(description=doc[0] if doc else None)
+    parser.add_argument("--out", default=".", help="output directory (default: here)")
+    parser.add_argument("--quick", action="store_true", help="coarse grids, for a fast check")
+    args = parser.parse_args(argv)
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    for path in figure(args.out, quick=args.quick):
+        print(path)
 
 
 def make_paper(out, quick=False):

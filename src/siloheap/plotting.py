@@ -84,13 +84,20 @@ def surface(ax, points, triangles, values, title=None):
         ax.set_title(title)
 
 
-def level_lines(ax, points, triangles, values, title=None, levels=14):
-    """Level lines of values over a triangulation, with the silo's nodes' extent."""
+#: Level lines drawn per plot, spread over the quantiles of the values so that a
+#: singular peak (a point source) does not crowd them all into one corner.
+LEVELS = 14
+
+
+def level_lines(ax, points, triangles, values, title=None, levels=LEVELS):
+    """Level lines of values over a triangulation, at quantiles of the finite values."""
     finite = np.isfinite(values)
     keep = finite[triangles].all(axis=1)
+    marks = np.unique(np.quantile(values[finite], np.linspace(0.02, 0.98, levels)))
     cs = ax.tricontour(
-        points[:, 0], points[:, 1], triangles[keep], np.where(finite, values, 0.0), levels=levels, cmap="viridis"
-    )
+        points[:, 0], points[:, 1], triangles[keep], np.where(finite, values, 0.0),
+        levels=marks if len(marks) > 1 else levels, cmap="viridis",
+    )  # fmt: skip
     ax.figure.colorbar(cs, ax=ax, shrink=0.8)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
