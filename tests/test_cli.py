@@ -120,3 +120,71 @@ def test_usage_errors_exit_2(capsys):
     with pytest.raises(SystemExit) as info:
         main(["evolve", "case.toml", "--tol", "-1"])
     assert info.value.code == 2
+
+
+DISK_CASE = """
+[silo]
+shape = "disk"
+radius = 1.0
+
+[[source]]
+kind = "ball"
+path = [[0.0, -0.4, 0.0], [2.0, 0.4, 0.0]]
+radius = 0.15
+intensity = 1.0
+
+[grid]
+h = 0.1
+
+[evolution]
+t_max = 3.0
+snapshots = [1.0, 2.0]
+"""
+
+
+def test_evolve_2d_with_a_moving_inlet(write_case, tmp_path, capsys):
+    """A case file with a moving ball: the run pours π r² f t, keeps it all, and saves the active nodes."""
+    out = tmp_path / "disk.npz"
+    code, text, _ = _run(capsys, "evolve", write_case(DISK_CASE), "--out", out, "--json")
+    assert code == 0
+    summary = json.loads(text)
+    result = sh.load_result(out)
+    assert summary["stop"] == "t_max" and not summary["converged"]
+    assert result.poured == pytest.approx(np.pi * 0.15**2 * 3.0, rel=1e-12)
+    assert abs(summary["mass_error"]) < 1e-12
+    assert np.all(np.hypot(*result.points.T) <= 1.0 + 1e-12)
+    np.testing.assert_array_equal(result.snapshot_t, [1.0, 2.0])
+    assert result.on_grid(result.u).shape == tuple(result.grid_shape)
+
+
+def test_compare_2d_json(write_case, capsys):
+    square = """
+    [silo]
+    shape = "rectangle"
+    size = [1.0, 1.0]
+    [[source]]
+    kind = "ball"
+    center = [0.5, 0.5]
+    radius = 0.1
+    intensity = 1.0
+    [grid]
+    h = 0.05
+    """
+    code, text, _ = _run(capsys, "compare", write_case(square), "--json")
+    assert code == 0
+    result = json.loads(text)
+    assert {"u_err", "v_err", "t_stop", "steps"} <= set(result)
+    assert result["compared_nodes"] == 21 * 21  # the FE and FD share all nodes
+    assert result["u_err"] < 1e-2 and result["v_err"] < 5e-2  # measured 8.4e-3 and 3.5e-2 at N = 21
+    assert "U_fe" not in result  # no exact solution on a square
+
+
+def test_numerical_failure_exits_1_and_keeps_the_state(write_case, tmp_path, capsys):
+    """An absurd intensity blows the layers up: a one-line message, exit code 1, the state on disk."""
+    case = write_case(TABLE_CASE.replace("intensity = 0.1", "intensity = 1e300"))
+    state = tmp_path / "state.npz"
+    code, out, err = _run(capsys, "evolve", case, "--checkpoint", state)
+    assert code == 1 and out == ""
+    assert err.count("\n") == 1 and "evolution failed" in err and str(state) in err
+    _, _, saved = __import__("siloheap.trackers", fromlist=["load_checkpoint"]).load_checkpoint(state)
+    assert np.all(np.isfinite(saved.v))

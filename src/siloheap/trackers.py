@@ -24,7 +24,10 @@ CHECKPOINT_VERSION = 1
 
 
 class ProgressBar:
-    """A tqdm bar over simulated time, showing the step and the similarity spread.
+    """A tqdm status line: simulated time, step and the similarity spread against tol.
+
+    There is no bar to fill: a run ends when the spread falls below tol, at a time
+    not known in advance (or at t_max).
 
     Parameters
     ----------
@@ -41,11 +44,11 @@ class ProgressBar:
             return
         from tqdm import tqdm
 
-        t_max = evolution.options.t_max
-        self.bar = tqdm(total=t_max, initial=state.t, unit="t", unit_scale=False, file=sys.stderr, leave=False,
-                        bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}]{postfix}")  # fmt: skip
-        self._shown = state.t
-        self._last = time.monotonic()
+        self.bar = tqdm(file=sys.stderr, leave=False, bar_format="{desc} [{elapsed}]")
+        self._tol = evolution.options.tol
+        self._t_max = evolution.options.t_max
+        self._last = -float("inf")
+        self.handle(evolution, state)
 
     def handle(self, evolution, state):
         if self.bar is None:
@@ -54,9 +57,9 @@ class ProgressBar:
         if now - self._last < PROGRESS_INTERVAL:
             return
         self._last = now
-        self.bar.update(state.t - self._shown)
-        self._shown = state.t
-        self.bar.set_postfix_str(f"step {state.steps}, spread {state.spread:.2e}", refresh=False)
+        self.bar.set_description_str(
+            f"t={state.t:.4g}/{self._t_max:g} step {state.steps} spread {state.spread:.2e} (tol {self._tol:g})"
+        )
 
     def finalize(self, evolution, state, reason):
         if self.bar is not None:
