@@ -11,7 +11,8 @@ from siloheap.trackers import ProgressBar
 
 def test_import_is_light():
     """import siloheap loads neither matplotlib nor meshio nor the finite-element stack."""
-    code = "import sys, siloheap; print(sorted(m for m in ('matplotlib', 'meshio', 'skfem', 'pyamg', 'triangle') if m in sys.modules))"
+    heavy = ("matplotlib", "meshio", "skfem", "pyamg", "triangle")
+    code = f"import sys, siloheap; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 
