@@ -66,10 +66,7 @@ def figure_example1(out, quick=False):
     mid = fe.points[fe.cells, 0].mean(axis=1)
     ax_v.plot(mid, fe.V_cells, "s", ms=3, label="P0 at midpoints")
     for ax, name in ((ax_u, "U"), (ax_v, "V")):
-        ax.set_xlabel("x")
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-        ax.legend()
+        plotting.label_profile(ax, "x", name, legend=True)
     fig.suptitle("Example 1: point source at x = 1/2")
     path = Path(out) / "fig_example1.png"
     plotting.save(fig, path)
@@ -94,9 +91,7 @@ def figure_growing_heaps_1d(out, quick=False):
         last = run.snapshot_u[-1]
         ax.plot(x, U + (last.mean() - U.mean()), "k:", lw=1.6, label="U + const")
         ax.set_title(label, fontsize=9)
-        ax.set_xlabel("x")
-        ax.set_ylabel("u")
-        ax.grid(alpha=0.3)
+        plotting.label_profile(ax, "x", "u")
     axes[0].legend(fontsize=7)
     path = Path(out) / "fig_growing_heaps_1d.png"
     plotting.save(fig, path)
@@ -119,12 +114,8 @@ def figure_small_source(out, quick=False):
     U1, V1 = example1(x, 1.0, mat)
     ax_u.plot(x, U1, "k:", lw=1.8, label="Example 1 (point)")
     ax_v.plot(x, V1, "k:", lw=1.8, label="Example 1 (point)")
-    ax_u.set_ylabel("U")
-    ax_v.set_ylabel("V / mass")
-    for ax in (ax_u, ax_v):
-        ax.set_xlabel("x")
-        ax.grid(alpha=0.3)
-    ax_v.legend(fontsize=7)
+    plotting.label_profile(ax_u, "x", "U")
+    plotting.label_profile(ax_v, "x", "V / mass", legend=True, fontsize=7)
     fig.suptitle("Small central source of intensity 0.1: standing and rolling layers")
     path = Path(out) / "fig_small_source.png"
     plotting.save(fig, path)
@@ -197,10 +188,7 @@ def figure_example2(out, quick=False):
     ax_v.semilogy(centroids, fe.V_cells, ".", ms=2, alpha=0.5, label="P0 at centroids")
     ax_v.semilogy(r[1:], V2[1:], "k-", label="exact")
     for ax, name in ((ax_u, "U"), (ax_v, "V")):
-        ax.set_xlabel("r")
-        ax.set_ylabel(name)
-        ax.grid(alpha=0.3)
-        ax.legend()
+        plotting.label_profile(ax, "r", name, legend=True)
     fig.suptitle("Example 2: point source at the centre of the unit disk")
     path = Path(out) / "fig_example2.png"
     plotting.save(fig, path)

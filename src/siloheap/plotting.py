@@ -17,6 +17,7 @@ __all__ = [
     "figure",
     "save",
     "animate_evolution",
+    "label_profile",
 ]
 
 
@@ -38,6 +39,15 @@ def save(fig, path):
     """Save and close a figure."""
     fig.savefig(path, dpi=130, bbox_inches="tight")
     _pyplot().close(fig)
+
+
+def label_profile(ax, xlabel, ylabel, legend=False, **legend_options):
+    """Axis labels and a light grid for a profile plot (and a legend if asked)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(**legend_options)
 
 
 def _layers(result):
@@ -114,9 +124,7 @@ def plot_result(result, path, title=None):
         ax_u, ax_v = fig.subplots(1, 2)
         profile_axes(ax_u, ax_v, result.points[:, 0], upper, lower)
         for ax, name in ((ax_u, name_u), (ax_v, name_v)):
-            ax.set_xlabel("x")
-            ax.set_ylabel(name)
-            ax.grid(alpha=0.3)
+            label_profile(ax, "x", name)
     else:
         fig = figure(figsize=(11, 4.5))
         ax_u = fig.add_subplot(1, 2, 1, projection="3d")
