@@ -1,4 +1,4 @@
-r"""The time evolution of the two-layer model: the explicit upwind scheme's main loop.
+r"""The time evolution of the two-layer model: the upwind scheme's main loop.
 
 .. math::
 
@@ -18,8 +18,9 @@ observers (:mod:`siloheap.trackers`):
 * **stop** — the similarity criterion (max δu − min δu)/mean δu < ``tol`` (for a
   source that does not change with time), or t ≥ ``t_max``, or ``max_steps``, or a
   wall-clock limit;
-* **failure** — a non-finite value or a clearly negative v raises
-  :class:`~siloheap.errors.EvolutionError` carrying the last good state.
+* **failure** — a non-finite value, a clearly negative v or a time step that
+  collapses (the layers blowing up) raises :class:`~siloheap.errors.EvolutionError`
+  carrying the last good state.
 
 The run is deterministic: a run resumed from a checkpointed :class:`State` takes the
 same steps and gives the same numbers as an uninterrupted one.
@@ -68,7 +69,9 @@ class EvolutionOptions:
     tol : float
         Similarity criterion: stop when (max δu − min δu)/mean δu < tol. Default 1e-3.
     safety : float
-        Δt as a fraction of the stability bound, in (0, 1]. Default SAFETY.
+        Δt as a fraction of the stability bound (:func:`siloheap.kernels.stability_rate`),
+        in (0, 1]. Default 0.4 (:data:`SAFETY`): measured, every 1D and 2D test case
+        stops at 0.7; at 1.0 the strong 1D sources oscillate forever.
     t_max : float
         Stop at this time at the latest. Default 1000.
     max_steps : int, optional
