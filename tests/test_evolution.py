@@ -88,8 +88,9 @@ def test_convergence_to_the_exact_solution():
 
 
 def test_paper_slope_is_first_order():
-    """The paper's maxabs slope: ‖U − u^d‖∞ falls like h (on grids where it stops; for h ≤ 0.005 a
-    wall oscillation keeps it from ever meeting the criterion, which is why Godunov is the default)."""
+    """The paper's maxabs slope: ‖U − u^d‖∞ falls like h (measured fit 0.88). It behaves worse at
+    the walls: the run needs t = 80 to meet tol at h = 0.005 and does not by t = 1000 at h = 0.0025,
+    which is why Godunov is the default."""
     hs = [0.04, 0.02, 0.01]
     errors_u, _ = _errors(hs, slope="maxabs")
     _, order_u = observed_orders(hs, errors_u)

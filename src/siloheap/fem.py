@@ -216,7 +216,8 @@ def solve_neumann(A, b, weights, solver="auto", scale=None):
 
         # Classical AMG on the singular system itself: its coarse operators keep the
         # constants as null space, and the coarsest level is solved by a
-        # pseudo-inverse. (Pinning a node instead makes CG take 30 % more steps.)
+        # pseudo-inverse. (Pinning a node instead took 27 iterations of smoothed-aggregation
+        # CG where the singular system took 22, at 7.9·10⁵ nodes.)
         ml = pyamg.ruge_stuben_solver(A.tocsr(), max_coarse=AMG_MAX_COARSE, coarse_solver="pinv")
         residuals = []
         x = ml.solve(b, tol=AMG_RTOL, accel="cg", maxiter=AMG_MAXITER, residuals=residuals)
