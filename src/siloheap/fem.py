@@ -33,8 +33,8 @@ __all__ = ["P1Space", "solve_neumann", "solve_similarity", "SOLVERS", "AMG_RTOL"
 
 SOLVERS = ("auto", "direct", "amg")
 #: The "auto" solver factorises systems up to this many unknowns (and every 1D one)
-#: and uses AMG beyond: measured on disks, the two cost the same near 6·10⁴ nodes and
-#: AMG is 2.7 times faster at 2·10⁵.
+#: and uses AMG beyond: measured on disks, a similarity solve took 1.24 s direct and
+#: 1.42 s with AMG at 5·10⁴ nodes, 9.9 s and 3.6 s at 2·10⁵.
 DIRECT_MAX_NODES = 50_000
 #: Relative residual at which the AMG–CG iteration stops. Measured on a 7.9·10⁵-node
 #: disk: ‖U − U_exact‖∞ = 3.819e-6 at 1e-6 and 3.817e-6 from 1e-7 on.
