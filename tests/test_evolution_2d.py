@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.compare import _exact_at, compare_runs, observed_orders
+from siloheap.compare import compare_runs, observed_orders
+from siloheap.exact import exact_at
 from siloheap.trackers import Checkpoint, load_checkpoint
 
 from .test_evolution import MinV, StopAfter
@@ -37,8 +38,8 @@ def test_fd_on_a_disk_against_the_radial_exact_solution():
         case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=h)
         run = sh.evolve(case)
         assert run.converged
-        U, V = _exact_at(case, run.points)
-        errors_u.append(np.abs((U - U.min()) - run.profile).max())
+        U, V, _ = exact_at(case, run.points)
+        errors_u.append(np.abs(U - run.profile).max())
         errors_v.append(np.abs(V - run.v).max())
     _, order_v = observed_orders(hs, errors_v)
     assert order_v == pytest.approx(1.0, abs=0.15)

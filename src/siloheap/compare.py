@@ -77,10 +77,6 @@ def fe_at_points(fe, points):
     return U, V
 
 
-def _normalised(U):
-    return U - np.nanmin(U)
-
-
 def compare_runs(case, evolution=None, solver="auto"):
     """The finite-element similarity solution, the stopped evolution and their differences.
 
@@ -147,43 +143,25 @@ def compare(case, evolution=None, solver="auto"):
         The errors of :func:`compare_runs`, and where an exact solution exists
         ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
     """
-    from .exact import exact_similarity
+    from .exact import exact_at
 
     fe, fd, out = compare_runs(case, evolution, solver)
     try:
-        exact = exact_similarity(case)
+        U_fe_ex, _, _ = exact_at(case, fe.points)
     except CaseError:
         return out
-    U_ex, V_ex = _exact_at(case, fd.points)
-    _, mid_V = _exact_at(case, _midpoints(fe))
+    U_ex, V_ex, _ = exact_at(case, fd.points)
+    _, mid_V, _ = exact_at(case, fe.points[fe.cells].mean(axis=1))
     finite = np.isfinite(V_ex)
     out.update(
         {
-            "U_fe": float(np.abs(exact.U - fe.U).max()),
+            "U_fe": float(np.abs(U_fe_ex - fe.U).max()),
             "V_fe": float(np.nanmax(np.abs(mid_V - fe.V_cells))),
-            "U_fd": float(np.abs(_normalised(U_ex) - (fd.u - fd.u.min())).max()),
+            "U_fd": float(np.abs(U_ex - fd.profile).max()),
             "V_fd": float(np.abs(V_ex - fd.v)[finite].max()),
         }
     )
     return out
-
-
-def _midpoints(fe):
-    return fe.points[fe.cells].mean(axis=1)
-
-
-def _exact_at(case, points):
-    """Exact U (not normalised) and V at arbitrary points of an interval or a disk."""
-    from .domains import Interval
-    from .exact import similarity_1d, similarity_radial
-
-    if isinstance(case.silo, Interval):
-        U, V, _ = similarity_1d(case.source, case.silo.length, case.material, points[:, 0])
-    else:
-        center = np.array(case.silo.center)
-        r = np.linalg.norm(points - center, axis=1)
-        U, V, _ = similarity_radial(case.source, case.silo.radius, center, case.material, r)
-    return U, V
 
 
 def table1(hs=TABLE1_H, tol=None, backend="numba"):

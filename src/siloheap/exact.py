@@ -38,6 +38,7 @@ __all__ = [
     "example1",
     "example2",
     "integrate_slope",
+    "exact_at",
     "exact_similarity",
 ]
 
@@ -247,11 +248,49 @@ def example2(r, radius, material):
     return U - U.min(), V
 
 
-def exact_similarity(case):
-    """The exact similarity solution of a case, at the nodes of its finite-element mesh.
+def exact_at(case, points):
+    """The exact similarity solution of a case at given points.
 
     Available for an interval (any source) and for a disk with a source radially
     symmetric about the disk's centre (uniform; balls and points at the centre).
+
+    Parameters
+    ----------
+    case : siloheap.case.Case
+    points : ndarray, shape (n, d)
+
+    Returns
+    -------
+    U : ndarray, shape (n,)
+        Normalised so that its minimum over the points is 0.
+    V : ndarray, shape (n,)
+    c : float
+
+    Raises
+    ------
+    CaseError
+        When no closed form is known for the case.
+    """
+    silo = case.silo
+    if isinstance(silo, Interval):
+        return similarity_1d(case.source, silo.length, case.material, points[:, 0])
+    if isinstance(silo, Disk):
+        center = np.array(silo.center)
+        r = np.linalg.norm(points - center, axis=1)
+        return similarity_radial(case.source, silo.radius, center, case.material, r)
+    raise _no_closed_form(silo)
+
+
+def _no_closed_form(silo):
+    return CaseError(
+        "method", f"no exact similarity solution is known for a {silo.kind} silo; use the finite elements (fe)"
+    )
+
+
+def exact_similarity(case):
+    """The exact similarity solution of a case, at the nodes of its finite-element mesh.
+
+    See :func:`exact_at` for the cases that have one.
 
     Returns
     -------
@@ -259,19 +298,11 @@ def exact_similarity(case):
     """
     from .meshing import mesh_silo
 
-    silo = case.silo
-    if not isinstance(silo, (Interval, Disk)):
-        raise CaseError(
-            "method", f"no exact similarity solution is known for a {silo.kind} silo; use the finite elements (fe)"
-        )
-    mesh = mesh_silo(silo, case.h, case.grid)
+    if not isinstance(case.silo, (Interval, Disk)):
+        raise _no_closed_form(case.silo)  # before meshing
+    mesh = mesh_silo(case.silo, case.h, case.grid)
     points = mesh.p.T.copy()
-    if isinstance(silo, Interval):
-        U, V, c = similarity_1d(case.source, silo.length, case.material, points[:, 0])
-    else:
-        center = np.array(silo.center)
-        r = np.linalg.norm(points - center, axis=1)
-        U, V, c = similarity_radial(case.source, silo.radius, center, case.material, r)
+    U, V, c = exact_at(case, points)
     return SimilarityResult(
         points=points, U=U, V=V, c=c, cells=mesh.t.T.copy(), meta={"method": "exact", "case": case.to_dict()}
     )
