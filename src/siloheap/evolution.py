@@ -238,7 +238,8 @@ class Evolution:
         self._mask = g.mask.astype(np.uint8)
         self._inv_ext = [1.0 / e for e in g.extents]
         self._inv_h = 1.0 / g.h
-        self._dt_first = self.options.safety * g.h / (self.material.alpha * self.material.beta * math.sqrt(g.dim))
+        # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
+        self._first_rate = self.material.alpha * self.material.beta * math.sqrt(g.dim) / g.h
         self._flags = (TRANSPORTS.index(self.options.scheme), SLOPES.index(self.options.slope))
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
@@ -293,7 +294,7 @@ class Evolution:
                 reason = self._stop_reason(state, similarity, start, wall_time)
                 if reason is not None:
                     break
-                rate = state.rate if math.isfinite(state.rate) else self.options.safety / self._dt_first
+                rate = state.rate if math.isfinite(state.rate) else self._first_rate
                 target = next(s for s in targets if s > state.t + TIME_RTOL * scale)
                 while True:
                     dt = opts.safety / rate

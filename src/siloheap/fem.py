@@ -174,6 +174,11 @@ class P1Space:
         return sp.csr_matrix((np.concatenate([edge, edge, diagonal]), (rows, cols)), shape=(self.n, self.n))
 
 
+def _check_solver(solver):
+    if solver not in SOLVERS:
+        raise CaseError("solver", f"must be one of {', '.join(SOLVERS)} (got {solver!r})")
+
+
 def solve_neumann(A, b, weights, solver="auto", scale=None):
     """Solve the singular Neumann system A x = b on the subspace Σ weights·x = 0.
 
@@ -198,8 +203,7 @@ def solve_neumann(A, b, weights, solver="auto", scale=None):
     """
     import scipy.sparse as sp
 
-    if solver not in SOLVERS:
-        raise CaseError("solver", f"must be one of {', '.join(SOLVERS)} (got {solver!r})")
+    _check_solver(solver)
     n = A.shape[0]
     scale = np.abs(b).sum() if scale is None else scale
     if abs(b.sum()) > COMPATIBILITY_RTOL * max(scale, np.finfo(float).tiny):
@@ -249,8 +253,7 @@ def solve_similarity(case, solver="auto", mesh=None):
     """
     from .meshing import mesh_silo
 
-    if solver not in SOLVERS:
-        raise CaseError("solver", f"must be one of {', '.join(SOLVERS)} (got {solver!r})")
+    _check_solver(solver)
     if solver == "auto" and case.dim == 1:
         solver = "direct"  # tridiagonal: factorising is exact and linear in n
     timings = {}

@@ -50,6 +50,13 @@ def _plt():
     return plotting
 
 
+def _save(fig, out, name):
+    """Save a figure as out/name and return the list of files written."""
+    path = Path(out) / name
+    _plt().save(fig, path)
+    return [path]
+
+
 def figure_example1(out, quick=False):
     """Example 1: f = δ at 1/2 on (0, 1); the closed form against the finite elements."""
     plotting = _plt()
@@ -68,9 +75,7 @@ def figure_example1(out, quick=False):
     for ax, name in ((ax_u, "U"), (ax_v, "V")):
         plotting.label_profile(ax, "x", name, legend=True)
     fig.suptitle("Example 1: point source at x = 1/2")
-    path = Path(out) / "fig_example1.png"
-    plotting.save(fig, path)
-    return [path]
+    return _save(fig, out, "fig_example1.png")
 
 
 def figure_growing_heaps_1d(out, quick=False):
@@ -93,9 +98,7 @@ def figure_growing_heaps_1d(out, quick=False):
         ax.set_title(label, fontsize=9)
         plotting.label_profile(ax, "x", "u")
     axes[0].legend(fontsize=7)
-    path = Path(out) / "fig_growing_heaps_1d.png"
-    plotting.save(fig, path)
-    return [path]
+    return _save(fig, out, "fig_growing_heaps_1d.png")
 
 
 def figure_small_source(out, quick=False):
@@ -117,9 +120,7 @@ def figure_small_source(out, quick=False):
     plotting.label_profile(ax_u, "x", "U")
     plotting.label_profile(ax_v, "x", "V / mass", legend=True, fontsize=7)
     fig.suptitle("Small central source of intensity 0.1: standing and rolling layers")
-    path = Path(out) / "fig_small_source.png"
-    plotting.save(fig, path)
-    return [path]
+    return _save(fig, out, "fig_small_source.png")
 
 
 def table1_markdown(table):
@@ -190,9 +191,7 @@ def figure_example2(out, quick=False):
     for ax, name in ((ax_u, "U"), (ax_v, "V")):
         plotting.label_profile(ax, "r", name, legend=True)
     fig.suptitle("Example 2: point source at the centre of the unit disk")
-    path = Path(out) / "fig_example2.png"
-    plotting.save(fig, path)
-    return [path]
+    return _save(fig, out, "fig_example2.png")
 
 
 def _square_case(source, quick, **options):
@@ -243,9 +242,7 @@ def figure_growing_square(out, quick=False):
         ax = fig.add_subplot(1, len(run.snapshot_t), k + 1, projection="3d")
         plotting.surface(ax, run.points, tri, u, title=f"u at t = {t:g}")
         ax.set_zlim(0.0, top)
-    path = Path(out) / "fig_growing_square.png"
-    plotting.save(fig, path)
-    return [path]
+    return _save(fig, out, "fig_growing_square.png")
 
 
 #: Frames of the cylinder animation.
