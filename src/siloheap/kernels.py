@@ -351,14 +351,14 @@ def _extremes(values, mask, scratch):
 @numba.njit(fastmath=FASTMATH, error_model="numpy")
 def _row_conservative(
     j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-    u_out, v_out, stats, s_rate, s_du, s_mdu,
+    u_out, v_out, stats, s_rate, s_du,
 ):  # fmt: skip
     """Update row j with the conservative transport and write its statistics to stats[j].
 
     The interior columns run in one branch-free loop that the compiler vectorises;
     the two end columns go through :func:`_edge`. The min/max statistics go through
-    three scratch rows of length Nx — the rate, δu and −δu of each node, with −∞ (0
-    for the rate) at inactive nodes — and the new row of v, whose extremes a second,
+    two scratch rows of length Nx — the rate (0 at inactive nodes) and δu of each
+    node — and the new row of v, whose extremes over the active nodes a second,
     integer-keyed pass takes. (Separate 1D arrays: the compiler vectorises none of
     this through 2D ones.)
     """
@@ -380,7 +380,8 @@ def _row_conservative(
         v_new = v[j, i] + m * (v_new - v[j, i])
         u_out[j, i] = u[j, i] + du
         v_out[j, i] = v_new
-        _scratch(s_rate, s_du, s_mdu, i, m, rate, du)
+        s_rate[i] = rate * m
+        s_du[i] = du
         du_sum += du
         du_vol += du * ext_x[i]
         check += u_out[j, i] + v_new
@@ -400,26 +401,18 @@ def _row_conservative(
         v_new = vc + m * (v_new - vc)
         u_out[j, i] = uc + du
         v_out[j, i] = v_new
-        _scratch(s_rate, s_du, s_mdu, i, m, rate, du)
+        s_rate[i] = rate * m
+        s_du[i] = du
         du_sum += du
         du_vol += du * ext_x[i]
         check += u_new * m + v_new
     stats[j, 0] = _maximum(s_rate, nx)
-    stats[j, 1] = -_maximum(s_mdu, nx)
-    stats[j, 2] = _maximum(s_du, nx)
+    stats[j, 1], stats[j, 2] = _extremes(s_du, mask[j], s_du)
     stats[j, 3] = du_sum
     stats[j, 4], stats[j, 7] = _extremes(v_out[j], mask[j], s_rate)
     # A NaN or an infinity anywhere in the row makes the sum non-finite.
     stats[j, 5] = 0.0 if np.isfinite(check) else 1.0
     stats[j, 6] = du_vol / iey
-
-
-@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _scratch(s_rate, s_du, s_mdu, i, m, rate, du):
-    active = m > 0.0
-    s_rate[i] = rate * m
-    s_du[i] = du if active else -np.inf
-    s_mdu[i] = -du if active else -np.inf
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -526,11 +519,11 @@ def _rows(
     maxabs = slope == 1
     if transport == 0:
         ext_x = 1.0 / inv_ext_x
-        s_rate, s_du, s_mdu = np.empty(nx), np.empty(nx), np.empty(nx)
+        s_rate, s_du = np.empty(nx), np.empty(nx)
         for j in range(start, stop):
             _row_conservative(
                 j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-                u_out, v_out, stats, s_rate, s_du, s_mdu,
+                u_out, v_out, stats, s_rate, s_du,
             )  # fmt: skip
     else:
         for j in range(start, stop):
