@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 import siloheap as sh
-from siloheap import kernels
-from siloheap.compare import table1
+from siloheap.interfaces.compare import table1
+from siloheap.solvers import kernels
 
 
 def best_of(repeats, func):

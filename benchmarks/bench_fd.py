@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 import siloheap as sh
-from siloheap import kernels
+from siloheap.solvers import kernels
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8

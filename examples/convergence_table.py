@@ -5,7 +5,7 @@ the finite elements and of the stopped evolution against the exact solution, wit
 the observed orders. Expected run time: 5 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.write_table1
 

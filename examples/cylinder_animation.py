@@ -4,7 +4,7 @@ The unit disk on a masked grid (h = 0.02), f = 1 on B((0.35, 0), 0.12), 40 frame
 to t = 20. Expected run time: 6 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.animation_cylinder
 

@@ -5,7 +5,7 @@ U = α(x − (β/γ) log(1 + γx/β)) for x ≤ L/2 (mirrored beyond), against t
 finite elements with the Dirac in the load vector. Expected run time: 2 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_example1
 

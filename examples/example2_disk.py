@@ -5,7 +5,7 @@ U_r = −α(R² − r²)/(R² − r² + 2βr/γ), against the finite elements on
 of the disk. Expected run time: 3 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_example2
 

@@ -5,7 +5,7 @@ f = 1 on [0.45, 0.55]; f = 1 on [0.9, 1]; f = 1 on [0.25, 0.35] and 0.5 on
 16. Expected run time: 3 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_growing_heaps_1d
 

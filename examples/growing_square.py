@@ -4,7 +4,7 @@ Explicit upwind evolution on 101 × 101 nodes from the empty silo.
 Expected run time: 2 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_growing_square
 

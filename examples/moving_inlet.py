@@ -9,7 +9,7 @@ Expected run time: 5 s.
 from pathlib import Path
 
 import siloheap as sh
-from siloheap import paper, plotting
+from siloheap.interfaces import paper, plotting
 
 PATH = [[0.0, -0.5, 0.0], [4.0, 0.0, 0.5], [8.0, 0.5, 0.0], [12.0, 0.0, -0.5]]
 

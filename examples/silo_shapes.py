@@ -8,7 +8,7 @@ U, level lines of V) and a VTK file per shape. Expected run time: 4 s.
 from pathlib import Path
 
 import siloheap as sh
-from siloheap import paper, plotting
+from siloheap.interfaces import paper, plotting
 
 SHAPES = {
     "ellipse": (sh.Ellipse((1.0, 0.6)), [0.4, 0.1]),

@@ -4,7 +4,7 @@ f = 0.1 on [0.5 − ε, 0.5 + ε]: U tends to Example 1's profile, and V (per un
 dips over the source. Exact 1D formulas. Expected run time: 1 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_small_source
 

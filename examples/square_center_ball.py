@@ -5,7 +5,7 @@ triangulation of the same 101 × 101 nodes as the finite differences.
 Expected run time: 3 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_square_center_ball
 

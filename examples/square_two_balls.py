@@ -4,7 +4,7 @@ f = 1 on B((0.3, 0.3), 0.1) and 0.5 on B((0.7, 0.65), 0.1), 101 × 101 shared no
 Expected run time: 3 s.
 """
 
-from siloheap import paper
+from siloheap.interfaces import paper
 
 main = paper.figure_square_two_balls
 

@@ -3,7 +3,7 @@
 import pytest
 
 import siloheap as sh
-from siloheap.case import load_case
+from siloheap.problem.case import load_case
 
 from .conftest import TABLE_CASE
 

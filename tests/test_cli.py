@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.cli import main
+from siloheap.interfaces.cli import main
 
 from .conftest import TABLE_CASE
 
@@ -186,5 +186,5 @@ def test_numerical_failure_exits_1_and_keeps_the_state(write_case, tmp_path, cap
     code, out, err = _run(capsys, "evolve", case, "--checkpoint", state)
     assert code == 1 and out == ""
     assert err.count("\n") == 1 and "evolution failed" in err and str(state) in err
-    _, _, saved = __import__("siloheap.trackers", fromlist=["load_checkpoint"]).load_checkpoint(state)
+    _, _, saved = __import__("siloheap.solvers.trackers", fromlist=["load_checkpoint"]).load_checkpoint(state)
     assert np.all(np.isfinite(saved.v))

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.compare import observed_orders
-from siloheap.trackers import Checkpoint, load_checkpoint
+from siloheap.interfaces.compare import observed_orders
+from siloheap.solvers.trackers import Checkpoint, load_checkpoint
 
 SUPPORTS = {
     "central": [sh.Box([0.45], [0.55], 0.1)],

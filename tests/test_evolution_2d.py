@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.compare import compare_runs, observed_orders
-from siloheap.exact import exact_at
-from siloheap.trackers import Checkpoint, load_checkpoint
+from siloheap.interfaces.compare import compare_runs, observed_orders
+from siloheap.solvers.exact import exact_at
+from siloheap.solvers.trackers import Checkpoint, load_checkpoint
 
 from .test_evolution import MinV, StopAfter
 

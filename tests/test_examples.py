@@ -16,7 +16,7 @@ def _load(path):
 
 
 def test_there_is_an_example_per_figure_of_the_paper():
-    from siloheap.paper import FIGURES
+    from siloheap.interfaces.paper import FIGURES
 
     used = {getattr(_load(p), "main", None) for p in EXAMPLES}
     assert set(FIGURES) <= used

@@ -6,10 +6,11 @@ import skfem
 from skfem.helpers import dot, grad
 
 import siloheap as sh
-import siloheap.fem
-from siloheap.compare import observed_orders
-from siloheap.exact import example1, similarity_1d
-from siloheap.fem import P1Space, solve_neumann
+import siloheap.solvers.fem
+from siloheap.discretisations.mesh import mesh_silo
+from siloheap.interfaces.compare import observed_orders
+from siloheap.solvers.exact import example1, similarity_1d
+from siloheap.solvers.fem import P1Space, solve_neumann
 
 
 def _case(h, source=None, material=None):
@@ -57,7 +58,7 @@ def test_1d_u_is_the_cumulative_sum_of_the_slopes():
     case = _case(0.01, material=sh.Material(0.9, 1.4, 0.6))
     fe = sh.similarity(case, "fe")
     space = P1Space(fe.points, fe.cells)
-    load = case.source.load(sh.meshing.mesh_silo(case.silo, case.h), case.silo)
+    load = case.source.load(mesh_silo(case.silo, case.h), case.silo)
     ones = space.basis_integrals()
     g = (load - fe.c * ones) / case.material.beta
     psi, _ = solve_neumann(space.stiffness(), g, ones, scale=load.sum())
@@ -102,6 +103,6 @@ def test_solvers_agree_and_constraint_holds():
     x_amg, info = solve_neumann(space.stiffness(), b, ones, "amg")
     assert abs(ones @ x_direct) < 1e-14 and abs(ones @ x_amg) < 1e-14
     np.testing.assert_allclose(x_amg, x_direct, atol=1e-8 * np.abs(x_direct).max())
-    assert info["solver"] == "amg" and info["residual"] <= sh.fem.AMG_RTOL
+    assert info["solver"] == "amg" and info["residual"] <= siloheap.solvers.fem.AMG_RTOL
     with pytest.raises(sh.CaseError, match="not compatible"):
         solve_neumann(space.stiffness(), b + ones, ones)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.compare import observed_orders
-from siloheap.exact import similarity_radial
-from siloheap.fem import P1Space
+from siloheap.interfaces.compare import observed_orders
+from siloheap.solvers.exact import similarity_radial
+from siloheap.solvers.fem import P1Space
 
 
 def _disk_errors(source, material, hs, far=0.0):

@@ -1,4 +1,4 @@
-"""Tests of siloheap.geometry against exact mathematics.
+"""Tests of siloheap.problem.geometry against exact mathematics.
 
 Tolerances: "round-off" means a few hundred ulps relative to the quantity
 compared (1e-13 relative, or 1e-13 times the geometric scale in absolute
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from siloheap import geometry as g
+from siloheap.problem import geometry as g
 
 ROUNDOFF = 1e-13
 

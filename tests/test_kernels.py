@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from siloheap import kernels
+from siloheap.solvers import kernels
 
 ROUNDOFF = 1e-12
 

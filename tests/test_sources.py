@@ -5,8 +5,8 @@ import pytest
 import skfem
 
 import siloheap as sh
-from siloheap.grid import Grid
-from siloheap.meshing import mesh_silo
+from siloheap.discretisations.grid import Grid
+from siloheap.discretisations.mesh import mesh_silo
 
 
 def _validated(terms, silo):
@@ -59,7 +59,7 @@ def test_2d_cell_masses_are_exact():
 def test_2d_fe_load_converges_for_a_ball():
     """The P1 load of a ball sums to its mass up to the clipped-element quadrature error, about
     (π/6) h² 4^-levels in area (the edge's chords on sub-elements of size h 2^-levels)."""
-    from siloheap.sources import CLIP_LEVELS
+    from siloheap.problem.sources import CLIP_LEVELS
 
     silo = sh.Disk(1.0)
     source = _validated([sh.Ball([0.2, -0.1], 0.3, 1.0)], silo)

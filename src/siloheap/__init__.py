@@ -7,14 +7,14 @@ scheme), compared with each other. See ``siloheap.case`` for case files.
 
 __version__ = "0.1.0"
 
-from .case import Case, load_case
-from .domains import Annulus, Disk, Ellipse, Interval, LShape, Polygon, Rectangle
 from .errors import CaseError, EvolutionError
-from .evolution import Evolution, EvolutionOptions, State, evolve
-from .material import Material
+from .problem.case import Case, load_case
+from .problem.domains import Annulus, Disk, Ellipse, Interval, LShape, Polygon, Rectangle
+from .problem.material import Material
+from .problem.sources import Ball, Box, Function, Point, Source, Uniform
 from .results import EvolutionResult, SimilarityResult, load_result
-from .similarity import similarity
-from .sources import Ball, Box, Function, Point, Source, Uniform
+from .solvers.evolution import Evolution, EvolutionOptions, State, evolve
+from .solvers.similarity import similarity
 
 __all__ = [
     "__version__",

@@ -36,10 +36,10 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..errors import CaseError, EvolutionError
+from ..results import EvolutionResult
 from . import kernels
-from .errors import CaseError, EvolutionError
 from .kernels import SLOPES, TRANSPORTS
-from .results import EvolutionResult
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve"]
 

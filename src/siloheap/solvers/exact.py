@@ -27,9 +27,9 @@ Finzi Vita, MASCOT 2015, §2 (Examples 1 and 2); SPEC §3.
 
 import numpy as np
 
-from .domains import Disk, Interval
-from .errors import CaseError
-from .results import SimilarityResult
+from ..errors import CaseError
+from ..problem.domains import Disk, Interval
+from ..results import SimilarityResult
 
 __all__ = [
     "flux_1d",
@@ -296,7 +296,7 @@ def exact_similarity(case):
     -------
     siloheap.results.SimilarityResult
     """
-    from .meshing import mesh_silo
+    from ..discretisations.mesh import mesh_silo
 
     if not isinstance(case.silo, (Interval, Disk)):
         raise _no_closed_form(case.silo)  # before meshing

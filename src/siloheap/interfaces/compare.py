@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .errors import CaseError
+from ..errors import CaseError
 
 __all__ = ["compare", "compare_runs", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
 
@@ -61,7 +61,7 @@ def fe_at_points(fe, points):
     U, V : ndarray, shape (n,)
         NaN at points outside the mesh (a curved wall's polygon Ω_h lies inside Ω).
     """
-    from .fem import P1Space
+    from ..solvers.fem import P1Space
 
     if fe.points.shape[1] == 1:
         x = fe.points[:, 0]
@@ -98,8 +98,8 @@ def compare_runs(case, evolution=None, solver="auto"):
         elements are interpolated, and nodes outside Ω_h are left out), with
         ``t_stop``, ``steps``, ``converged``, ``c``, ``growth``, ``mass_error``.
     """
-    from .evolution import evolve
-    from .similarity import similarity
+    from ..solvers.evolution import evolve
+    from ..solvers.similarity import similarity
 
     clock = time.perf_counter()
     fe = similarity(case, "fe", solver=solver)
@@ -143,7 +143,7 @@ def compare(case, evolution=None, solver="auto"):
         The errors of :func:`compare_runs`, and where an exact solution exists
         ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
     """
-    from .exact import exact_at
+    from ..solvers.exact import exact_at
 
     fe, fd, out = compare_runs(case, evolution, solver)
     try:
@@ -183,10 +183,10 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
         the pairwise orders and the fitted slope (None for a column exact to
         round-off); ``comparison``: how V is compared; ``tol``.
     """
-    from .case import Case
-    from .domains import Interval
-    from .evolution import EvolutionOptions
-    from .sources import Box
+    from ..problem.case import Case
+    from ..problem.domains import Interval
+    from ..problem.sources import Box
+    from ..solvers.evolution import EvolutionOptions
 
     tol = TABLE1_TOL if tol is None else tol
     rows = []

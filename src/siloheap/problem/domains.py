@@ -12,8 +12,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from ..errors import CaseError
 from . import geometry
-from .errors import CaseError
 
 __all__ = [
     "Silo",

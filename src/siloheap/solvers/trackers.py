@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from .errors import CaseError
+from ..errors import CaseError
+from ..results import write_atomic
 from .evolution import State
-from .results import write_atomic
 
 __all__ = ["ProgressBar", "Checkpoint", "save_checkpoint", "load_checkpoint"]
 

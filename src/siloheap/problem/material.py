@@ -2,7 +2,7 @@
 
 from dataclasses import dataclass
 
-from .errors import CaseError
+from ..errors import CaseError
 
 __all__ = ["Material"]
 

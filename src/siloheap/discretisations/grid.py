@@ -16,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import CaseError
+from ..errors import CaseError
 
 __all__ = ["Grid"]
 

@@ -26,8 +26,8 @@ import time
 
 import numpy as np
 
-from .errors import CaseError
-from .results import SimilarityResult
+from ..errors import CaseError
+from ..results import SimilarityResult
 
 __all__ = ["P1Space", "solve_neumann", "solve_similarity", "SOLVERS", "AMG_RTOL", "DIRECT_MAX_NODES"]
 
@@ -251,7 +251,7 @@ def solve_similarity(case, solver="auto", mesh=None):
         ``U`` (P1, min 0), ``V`` (nodal means of ``V_cells``), ``V_cells`` (P0),
         ``c`` = c_h; ``meta["timings"]`` has the seconds of each stage.
     """
-    from .meshing import mesh_silo
+    from ..discretisations.mesh import mesh_silo
 
     _check_solver(solver)
     if solver == "auto" and case.dim == 1:

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import CaseError
 from . import geometry
-from .errors import CaseError
 
 __all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
 

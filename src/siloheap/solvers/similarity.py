@@ -5,7 +5,7 @@ at the mean pouring intensity c (SPEC §2). :func:`similarity` dispatches to the
 formulas of :mod:`siloheap.exact` or to the finite elements of :mod:`siloheap.fem`.
 """
 
-from .errors import CaseError
+from ..errors import CaseError
 
 __all__ = ["similarity", "METHODS"]
 

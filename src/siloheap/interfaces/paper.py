@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .case import Case
+from ..problem.case import Case
+from ..problem.domains import Disk, Interval, Rectangle
+from ..problem.material import Material
+from ..problem.sources import Ball, Box, Point
+from ..solvers.evolution import EvolutionOptions, evolve
+from ..solvers.exact import example1, example2, similarity_1d
+from ..solvers.similarity import similarity
 from .compare import compare_runs
-from .domains import Disk, Interval, Rectangle
-from .evolution import EvolutionOptions, evolve
-from .exact import example1, example2, similarity_1d
-from .material import Material
-from .similarity import similarity
-from .sources import Ball, Box, Point
 
 __all__ = [
     "make_paper",

@@ -10,8 +10,8 @@ import math
 import sys
 from pathlib import Path
 
-from . import __version__
-from .errors import CaseError, EvolutionError
+from .. import __version__
+from ..errors import CaseError, EvolutionError
 
 __all__ = ["main"]
 
@@ -135,7 +135,7 @@ def _finite(x):
 
 
 def cmd_check(args):
-    from .case import load_case
+    from ..problem.case import load_case
 
     case = load_case(args.case)
     g = case.grid
@@ -153,8 +153,8 @@ def cmd_check(args):
 
 
 def cmd_similarity(args):
-    from .case import load_case
-    from .similarity import similarity
+    from ..problem.case import load_case
+    from ..solvers.similarity import similarity
 
     _check_path("--out", args.out, OUT_SUFFIXES["similarity"])
     _check_path("--plot", args.plot, PLOT_SUFFIXES)
@@ -186,9 +186,9 @@ def cmd_similarity(args):
 
 
 def cmd_evolve(args):
-    from .case import Case, load_case
-    from .evolution import Evolution
-    from .trackers import Checkpoint, ProgressBar, load_checkpoint
+    from ..problem.case import Case, load_case
+    from ..solvers.evolution import Evolution
+    from ..solvers.trackers import Checkpoint, ProgressBar, load_checkpoint
 
     _check_path("--out", args.out, OUT_SUFFIXES["evolve"])
     _check_path("--plot", args.plot, PLOT_SUFFIXES)
@@ -247,7 +247,7 @@ def cmd_evolve(args):
 
 
 def cmd_compare(args):
-    from .case import load_case
+    from ..problem.case import load_case
     from .compare import compare
 
     case = load_case(args.case)

@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..discretisations.grid import Grid
+from ..errors import CaseError
+from ..solvers.evolution import EvolutionOptions
 from .domains import SILO_KINDS
-from .errors import CaseError
-from .evolution import EvolutionOptions
-from .grid import Grid
 from .material import Material
 from .sources import SOURCE_KINDS, Source
 
