@@ -14,7 +14,7 @@ import numpy as np
 
 import siloheap as sh
 from siloheap.interfaces.compare import table1
-from siloheap.solvers import kernels
+from siloheap.solvers.trackers import Tracker
 
 
 def best_of(repeats, func):
@@ -27,24 +27,20 @@ def best_of(repeats, func):
     return min(times)
 
 
-def kernel_rate(step, evolution, state, steps):
-    """Node updates per second of `steps` calls of a step function on a state."""
-    g = evolution.grid
+def kernel_rate(stepper, state, steps):
+    """Node updates per second of `steps` steps of a stepper from a state."""
     u, v = state.u.copy(), state.v.copy()
     u1, v1 = np.empty_like(u), np.empty_like(v)
-    stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
-    f = evolution.sources.rate
-    args = (f, evolution._mask, *evolution._inv_ext, evolution._inv_h, evolution._inv_h, 1.0, 1.0, 1.0, 1e-4, 0, 0)
 
     def run():
         a, b, c, d = u, v, u1, v1
         for _ in range(steps):
-            step(a, b, *args, c, d, stats)
+            stepper.step(a, b, 0.0, 1e-4, c, d)
             a, c = c, a
             b, d = d, b
 
     run()  # compile / warm up
-    return steps * g.n_active / best_of(3, run)
+    return steps * stepper.n_active / best_of(3, run)
 
 
 def main():
@@ -63,9 +59,9 @@ def main():
     evolution.run(trackers=[tracker])
     state = tracker.state
 
-    numba_rate = kernel_rate(kernels.numba_step(case.grid.shape), evolution, state, 20000)
-    numpy_rate = kernel_rate(kernels.step_numpy, evolution, state, 2000)
-    print(f"1D step, {case.grid.n_active} nodes:")
+    numba_rate = kernel_rate(evolution.stepper, state, 20000)
+    numpy_rate = kernel_rate(sh.Evolution(case, options.replace(backend="numpy")).stepper, state, 2000)
+    print(f"1D step, {evolution.stepper.n_active} nodes:")
     print(f"  numba kernel  {numba_rate:10.3e} node-updates/s")
     print(f"  numpy twin    {numpy_rate:10.3e} node-updates/s")
     print(f"  ratio         {numba_rate / numpy_rate:10.1f}")
@@ -74,19 +70,13 @@ def main():
         start = time.perf_counter()
         result = sh.evolve(case, options.replace(backend=backend))
         seconds = time.perf_counter() - start
-        rate = result.steps * case.grid.n_active / seconds
+        rate = result.steps * evolution.stepper.n_active / seconds
         print(f"  time loop ({backend}) to t = 5: {result.steps} steps in {seconds:.2f} s, {rate:.3e} node-updates/s")
 
 
-class _Keep:
-    def initialize(self, evolution, state):
-        pass
-
+class _Keep(Tracker):
     def handle(self, evolution, state):
         self.state = state
-
-    def finalize(self, evolution, state, reason):
-        pass
 
 
 if __name__ == "__main__":

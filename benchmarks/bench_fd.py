@@ -25,7 +25,7 @@ import numba
 import numpy as np
 
 import siloheap as sh
-from siloheap.solvers import kernels
+from siloheap.solvers.trackers import Tracker
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8
@@ -63,40 +63,31 @@ def running_state(case, t):
     """The state of the case's run at time t (a heap with slopes and a rolling layer)."""
     keep = {}
 
-    class Keep:
-        def initialize(self, evolution, state):
-            pass
-
+    class Keep(Tracker):
         def handle(self, evolution, state):
             keep["state"] = state
-
-        def finalize(self, evolution, state, reason):
-            pass
 
     sh.evolve(case, case.evolution.replace(t_max=t), trackers=[Keep()])
     return keep["state"]
 
 
-def kernel_rate(step, evolution, state, seconds=2.0):
+def kernel_rate(evolution, state, seconds=2.0):
     """Node updates per second of repeated steps from the state (best of batches)."""
-    g = evolution.grid
+    stepper = evolution.stepper
     u, v = state.u.copy(), state.v.copy()
     u1, v1 = np.empty_like(u), np.empty_like(v)
-    stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
     dt = evolution.options.safety / state.rate
-    args = (evolution.sources.rate, evolution._mask, *evolution._inv_ext, evolution._inv_h, evolution._inv_h)
-    material = (evolution.material.alpha, evolution.material.beta, evolution.material.gamma, dt, 0, 0)
-    step(u, v, *args, *material, u1, v1, stats)
+    stepper.step(u, v, 0.0, dt, u1, v1)
     best, spent, batch = np.inf, 0.0, 1
     while spent < seconds:
         start = time.perf_counter()
         for _ in range(batch):
-            step(u, v, *args, *material, u1, v1, stats)
+            stepper.step(u, v, 0.0, dt, u1, v1)
         elapsed = time.perf_counter() - start
         spent += elapsed
         best = min(best, elapsed / batch)
         batch = min(2 * batch, 64)
-    return g.n_active / best
+    return stepper.n_active / best
 
 
 def main():
@@ -110,8 +101,8 @@ def main():
         case = square_case(n)
         evolution = sh.Evolution(case)
         state = running_state(case, 0.5 if n > 500 else 2.0)
-        fast = kernel_rate(kernels.numba_step(case.grid.shape), evolution, state)
-        slow = kernel_rate(kernels.step_numpy, evolution, state, seconds=3.0)
+        fast = kernel_rate(evolution, state)
+        slow = kernel_rate(sh.Evolution(case, case.evolution.replace(backend="numpy")), state, seconds=3.0)
         print(
             f"{n}²: numba {fast:.3e} node-updates/s = {fast / bound:.0%} of the bound; "
             f"numpy twin {slow:.3e}; ratio {fast / slow:.1f}"

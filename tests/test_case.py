@@ -3,6 +3,7 @@
 import pytest
 
 import siloheap as sh
+from siloheap.discretisations.grid import Grid
 from siloheap.problem.case import load_case
 
 from .conftest import TABLE_CASE
@@ -12,9 +13,10 @@ def test_table_case_loads(write_case):
     case = load_case(write_case(TABLE_CASE))
     assert isinstance(case.silo, sh.Interval) and case.silo.length == 1.0
     assert case.material == sh.Material(1.0, 1.0, 1.0)
-    assert case.grid.shape == (1, 41)
+    grid = Grid(case.silo, case.h)
+    assert grid.shape == (1, 41)
     # Control volumes: half cells on the walls, so the discrete silo is exactly (0, 1).
-    assert case.grid.area == pytest.approx(1.0, rel=1e-14)
+    assert grid.area == pytest.approx(1.0, rel=1e-14)
     assert case.to_dict()["source"][0]["kind"] == "box"
 
 
@@ -36,10 +38,8 @@ BAD = [
     ("lower = [0.45]", "lower = [0.65]", "source[0].upper", "must exceed lower"),
     ('kind = "box"', 'kind = "cone"', "source[0].kind", "unknown kind"),
     ("intensity = 0.1", "intensity = 0.1\ncolour = 1", "source[0].colour", "unknown key"),
-    ("h = 0.025", "h = 0.03", "grid.h", "must divide"),
-    ("h = 0.025", "h = 0.6", "grid.h", "must divide"),
-    ("h = 0.025", "h = 1.0", "grid.h", "too coarse"),
     ("h = 0.025", "h = -0.02", "grid.h", "positive"),
+    ("h = 0.025", "h = true", "grid.h", "positive number"),
     ("[grid]\nh = 0.025", "[grid]\nh = 0.025\n[material]\nalpha = -1", "material.alpha", "positive"),
     ("[grid]\nh = 0.025", "[grid]\nh = 0.025\n[material]\ndelta = 1", "material.delta", "unknown key"),
     ("[grid]\nh = 0.025", "[grid]\nh = 0.025\n[evolution]\nsafety = 2.0", "evolution.safety", "(0, 1]"),
@@ -108,3 +108,17 @@ def test_two_dimensional_keys(write_case):
         load_case(write_case(disk.replace("at = [-0.5, 0.0]", "at = [0.5]")))
     with pytest.raises(sh.CaseError, match=r"^silo\.inner_radius: unknown key"):
         load_case(write_case(disk.replace("radius = 1.0", "radius = 1.0\ninner_radius = 0.2", 1)))
+
+
+@pytest.mark.parametrize(
+    "h, reason",
+    [(0.03, "must divide"), (0.6, "must divide"), (1.0, "too coarse")],
+)
+def test_the_grid_checks_its_own_h(write_case, h, reason):
+    """The case is the problem alone: h is checked by the discretisation that uses it.
+
+    On an interval the grid's nodes must lie on the walls, so h must divide the length.
+    """
+    case = load_case(write_case(TABLE_CASE.replace("h = 0.025", f"h = {h}")))
+    with pytest.raises(sh.CaseError, match=rf"^grid\.h: {reason}"):
+        Grid(case.silo, case.h)

@@ -5,7 +5,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.interfaces.compare import observed_orders
-from siloheap.solvers.trackers import Checkpoint, load_checkpoint
+from siloheap.solvers.trackers import Checkpoint, Tracker, load_checkpoint
 
 SUPPORTS = {
     "central": [sh.Box([0.45], [0.55], 0.1)],
@@ -15,7 +15,7 @@ SUPPORTS = {
 }
 
 
-class MinV:
+class MinV(Tracker):
     """Records the smallest v and the largest |Δ mass − Δ poured| over all steps."""
 
     def initialize(self, evolution, state):
@@ -25,9 +25,6 @@ class MinV:
     def handle(self, evolution, state):
         self.v_min = min(self.v_min, state.v[evolution.grid.mask].min())
         self.balance = max(self.balance, abs(evolution.mass(state) - state.poured) / state.poured)
-
-    def finalize(self, evolution, state, reason):
-        pass
 
 
 def _case(h, terms, material=None, **options):
@@ -106,21 +103,15 @@ def test_snapshots_land_on_the_requested_times():
     assert np.all(np.diff(run.snapshot_u, axis=0) >= 0)
 
 
-class StopAfter:
+class StopAfter(Tracker):
     """Interrupts a run (as a user would) after a number of steps."""
 
     def __init__(self, steps):
         self.steps = steps
 
-    def initialize(self, evolution, state):
-        pass
-
     def handle(self, evolution, state):
         if state.steps >= self.steps:
             raise KeyboardInterrupt
-
-    def finalize(self, evolution, state, reason):
-        pass
 
 
 def test_resume_gives_exactly_the_uninterrupted_run(tmp_path):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import siloheap as sh
+from siloheap.discretisations.grid import Grid
 from siloheap.interfaces.compare import compare_runs, observed_orders
 from siloheap.solvers.exact import exact_at
 from siloheap.solvers.trackers import Checkpoint, load_checkpoint
@@ -20,7 +21,7 @@ def test_fd_against_fe_on_the_square_is_first_order():
     for h in hs:
         case = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=h)
         fe, fd, errors = compare_runs(case)
-        assert fd.converged and errors["compared_nodes"] == case.grid.n_active
+        assert fd.converged and errors["compared_nodes"] == Grid(case.silo, case.h).n_active
         u_err.append(errors["u_err"])
         v_err.append(errors["v_err"])
     _, order_u = observed_orders(hs, u_err)
@@ -69,7 +70,8 @@ def test_mass_positivity_and_stop_on_every_shape(name, material):
     assert run.converged
     assert watch.v_min >= 0.0
     assert watch.balance < 1e-12
-    rate = case.source.cell_masses(case.grid.bounds).ravel()[case.grid.index].sum()
+    grid = Grid(case.silo, case.h)
+    rate = case.source.cell_masses(grid.bounds).ravel()[grid.index].sum()
     assert run.poured == pytest.approx(rate * run.t, rel=1e-12)
     # Points are the grid nodes inside the silo.
     assert np.all(silo.contains(run.points))

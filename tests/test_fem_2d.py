@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import siloheap as sh
+from siloheap.discretisations.grid import Grid
 from siloheap.interfaces.compare import observed_orders
 from siloheap.solvers.exact import similarity_radial
 from siloheap.solvers.fem import P1Space
@@ -102,8 +103,9 @@ def test_courant_square_keeps_the_half_turn_symmetry():
     (the mesh has this symmetry; it has no mirror symmetry, so U need not be symmetric in x alone)."""
     case = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.15, 1.0)], h=0.05)
     fe = sh.similarity(case, "fe")
-    n = len(case.grid.axes[0])
-    np.testing.assert_allclose(fe.points, case.grid.points)  # the FE nodes are the FD nodes
+    grid = Grid(case.silo, case.h)
+    n = len(grid.axes[0])
+    np.testing.assert_allclose(fe.points, grid.points)  # the FE nodes are the FD nodes
     U = fe.U.reshape(n, n)
     np.testing.assert_allclose(U, U[::-1, ::-1], atol=1e-13)
     V = fe.V.reshape(n, n)

@@ -40,7 +40,8 @@ def test_numba_equals_numpy(shape, masked, transport, slope):
     for step in (kernels.step_numpy, kernels.numba_step(shape)):
         u_out, v_out = np.full(shape, np.nan), np.full(shape, np.nan)
         stats = np.full((shape[0] + 1, kernels.N_STATS), np.nan)
-        step(u, v, f, mask, iex, iey, 10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, slope, u_out, v_out, stats)
+        params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, slope)
+        step(u, v, f, mask, iex, iey, params, u_out, v_out, stats)
         outs.append((u_out, v_out, stats))
     (u0, v0, s0), (u1, v1, s1) = outs
     np.testing.assert_allclose(u1, u0, rtol=ROUNDOFF, atol=ROUNDOFF)
@@ -64,10 +65,11 @@ def test_conservative_step_conserves_mass_and_bound_keeps_v_positive():
     stats = np.empty((shape[0] + 1, kernels.N_STATS))
     u1, v1 = np.empty(shape), np.empty(shape)
     step = kernels.numba_step(shape)
-    step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, 0.0, 0, 0, u1, v1, stats)
-    rate = kernels.stability_rate(stats[-1, 0], stats[-1, 7], 10.0, 10.0, 2, 1.0, 1.0, 1.0)
+    step(u, v, f, mask, iex, iey, kernels.step_parameters(10.0, 10.0, 1.0, 1.0, 1.0, 0.0), u1, v1, stats)
+    total = kernels.StepStats(*stats[-1])
+    rate = kernels.stability_rate(total.outflow_max, total.v_max, 10.0, 10.0, 2, 1.0, 1.0, 1.0)
     dt = 1.0 / rate
-    step(u, v, f, mask, iex, iey, 10.0, 10.0, 1.0, 1.0, 1.0, dt, 0, 0, u1, v1, stats)
+    step(u, v, f, mask, iex, iey, kernels.step_parameters(10.0, 10.0, 1.0, 1.0, 1.0, dt), u1, v1, stats)
     before, after = (vol * (u + v)).sum(), (vol * (u1 + v1)).sum()
     assert after - before == pytest.approx(dt * (vol * f).sum(), rel=1e-13)
     assert v1[mask == 1].min() >= -1e-15

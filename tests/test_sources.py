@@ -6,6 +6,7 @@ import skfem
 
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
+from siloheap.discretisations.mesh import Mesh
 from siloheap.discretisations.mesh import mesh_silo
 
 
@@ -69,17 +70,18 @@ def test_2d_fe_load_converges_for_a_ball():
         assert error < 2 * (np.pi / 6) * h**2 * 4.0**-CLIP_LEVELS
     # The first moment too: Σ_i b_i x_i = ∫ f x (P1 interpolation of x is exact).
     b = source.load(mesh, silo)
-    assert (b @ mesh.p[0]) / b.sum() == pytest.approx(0.2, abs=1e-5)
+    assert (b @ mesh.points[:, 0]) / b.sum() == pytest.approx(0.2, abs=1e-5)
 
 
 def test_point_load_is_the_basis_at_the_point():
-    mesh = skfem.MeshTri().refined(3)
+    reference = skfem.MeshTri().refined(3)
+    mesh = Mesh(reference.p.T, reference.t.T)
     silo = sh.Rectangle((1.0, 1.0))
     p = np.array([0.3, 0.61])
     b = _validated([sh.Point(p, 2.0)], silo).load(mesh, silo)
     assert b.sum() == pytest.approx(2.0)
     # The weights reproduce the point (barycentric coordinates).
-    np.testing.assert_allclose(b @ mesh.p.T / 2.0, p, atol=1e-14)
+    np.testing.assert_allclose(b @ mesh.points / 2.0, p, atol=1e-14)
     assert np.count_nonzero(b) == 3
 
 

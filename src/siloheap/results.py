@@ -57,7 +57,7 @@ class _Result:
             write_atomic(path, lambda tmp: self._write_vtu(tmp))
             return
         if path.suffix != ".npz":
-            raise ValueError(f"--out: unknown file type {path.suffix!r} (expected .npz or .vtu)")
+            raise ValueError(f"unknown result file type {path.suffix!r} (expected .npz or .vtu)")
         arrays = {k: np.asarray(v) for k, v in self._arrays().items()}
         arrays["meta"] = np.array(json.dumps({"kind": self.kind, **self.meta}))
 

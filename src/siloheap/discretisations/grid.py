@@ -1,7 +1,10 @@
 """The Cartesian grid of the finite-difference evolution, masked to the silo.
 
 Nodes sit at ``lower + h·(i, j)`` over the silo's bounding box; a node is *active*
-when it lies in the closed silo. Each active node owns a control volume, its dual
+when it lies in the closed silo. For a silo whose walls lie on grid lines
+(interval, rectangle, L-shape) h must divide the box, so that the walls carry
+nodes; for any other silo the walls are not on nodes anyway, and the grid is the
+smallest one of spacing h that covers the box, centred on it. Each active node owns a control volume, its dual
 cell ``[x_i − h/2, x_i + h/2] × [y_j − h/2, y_j + h/2]`` clipped to the bounding box:
 half a cell on a wall of the box, a quarter in a corner (SPEC §5). For a silo that
 is not a rectangle the control volumes of the active nodes form a staircase; the
@@ -16,6 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
+from .. import schema
 from ..errors import CaseError
 
 __all__ = ["Grid"]
@@ -33,7 +37,8 @@ class Grid:
     ----------
     silo : siloheap.domains.Silo
     h : float
-        Grid spacing; it must divide the extent of the silo's bounding box.
+        Grid spacing; on a grid-aligned silo it must divide the extent of the
+        silo's bounding box.
 
     Attributes
     ----------
@@ -56,10 +61,8 @@ class Grid:
     """
 
     def __init__(self, silo, h):
-        if isinstance(h, bool) or not isinstance(h, (int, float)) or not np.isfinite(h) or h <= 0:
-            raise CaseError("grid.h", f"must be a positive number (got {h!r})")
         self.silo = silo
-        self.h = float(h)
+        self.h = schema.number(h, "grid.h")
         self.dim = silo.dim
         lower, upper = silo.bounds()
         self.axes, self.bounds = [], []
@@ -67,16 +70,21 @@ class Grid:
             extent = upper[k] - lower[k]
             cells = extent / self.h
             n = int(round(cells))
-            if abs(cells - n) > DIVIDE_RTOL * max(1.0, cells):
-                raise CaseError(
-                    "grid.h", f"must divide the silo's extent {extent:g} along axis {k} (got {cells:.6g} cells)"
-                )
+            start, divides = lower[k], abs(cells - n) <= DIVIDE_RTOL * max(1.0, cells)
+            if not divides:
+                if silo.grid_aligned:
+                    raise CaseError(
+                        "grid.h", f"must divide the silo's extent {extent:g} along axis {k} (got {cells:.6g} cells)"
+                    )
+                n = int(np.ceil(cells))
+                start = lower[k] - 0.5 * (n * self.h - extent)
             if n < MIN_CELLS:
                 raise CaseError("grid.h", f"too coarse: the silo spans only {cells:.6g} cells along axis {k}")
-            x = lower[k] + self.h * np.arange(n + 1)
-            x[-1] = upper[k]
+            x = start + self.h * np.arange(n + 1)
+            if divides:
+                x[-1] = upper[k]
             self.axes.append(x)
-            self.bounds.append((np.maximum(x - self.h / 2, lower[k]), np.minimum(x + self.h / 2, upper[k])))
+            self.bounds.append((np.maximum(x - self.h / 2, x[0]), np.minimum(x + self.h / 2, x[-1])))
         if self.dim == 1:
             self.bounds.append((np.zeros(1), np.ones(1)))
         nx = len(self.axes[0])

@@ -1,4 +1,4 @@
-"""Meshes of silo cross-sections for the finite elements (scikit-fem mesh objects).
+"""Triangulations of silo cross-sections: the mesh of the finite elements.
 
 * an interval: the nodes of the finite-difference grid (so both methods share nodes);
 * a silo whose walls lie on grid lines (rectangle, L-shape): the Courant
@@ -12,7 +12,9 @@
 
 import numpy as np
 
-__all__ = ["mesh_silo", "courant_triangulation", "MIN_ANGLE", "AREA_FACTOR"]
+from ..errors import CaseError
+
+__all__ = ["Mesh", "mesh_silo", "courant_triangulation", "courant_cells", "MIN_ANGLE", "AREA_FACTOR"]
 
 #: Smallest angle, in degrees, Triangle is asked to keep.
 MIN_ANGLE = 30.0
@@ -22,6 +24,167 @@ MIN_ANGLE = 30.0
 AREA_FACTOR = 1.5
 
 
+class Mesh:
+    """A simplicial mesh — plain data, points and cells — with its P1 and P0 spaces.
+
+    The finite elements' functions are nodal (P1: one value per point) or cellwise
+    (P0: one value per cell); the mesh carries what every method built on it needs
+    once: cell measures, basis gradients, point location and the P1 assembly.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+    cells : ndarray of int, shape (m, d + 1)
+
+    Attributes
+    ----------
+    measure : ndarray, shape (m,)
+        Length or area of each cell.
+    grads : ndarray, shape (m, d + 1, d)
+        Gradients of the barycentric coordinates (the P1 basis) on each cell.
+    """
+
+    def __init__(self, points, cells):
+        self.points = np.asarray(points, dtype=float)
+        self.cells = np.asarray(cells, dtype=np.int64)
+        self.n = len(self.points)
+        d = self.points.shape[1]
+        x = self.points[self.cells]
+        edges = np.swapaxes(x[:, 1:] - x[:, :1], 1, 2)  # (m, d, d), columns are edges
+        if d == 1:
+            det = edges[:, 0, 0]
+            inv = (1.0 / det)[:, None, None]
+        else:
+            det = edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0]
+            inv = np.empty_like(edges)
+            inv[:, 0, 0], inv[:, 1, 1] = edges[:, 1, 1] / det, edges[:, 0, 0] / det
+            inv[:, 0, 1], inv[:, 1, 0] = -edges[:, 0, 1] / det, -edges[:, 1, 0] / det
+        if np.any(det == 0):
+            raise CaseError("mesh", "degenerate element (zero area)")
+        self.dim = d
+        self.measure = np.abs(det) / (1.0 if d == 1 else 2.0)
+        self.grads = np.empty((len(self.cells), d + 1, d))
+        self.grads[:, 1:] = inv
+        self.grads[:, 0] = -inv.sum(axis=1)
+        self._pattern = None
+        self._tree = None
+
+    @property
+    def area(self):
+        """Measure of the meshed silo Ω_h."""
+        return float(self.measure.sum())
+
+    @property
+    def simplices(self):
+        """Vertex coordinates of each cell, shape (m, d + 1, d)."""
+        return self.points[self.cells]
+
+    def to_skfem(self):
+        """The same mesh as a scikit-fem object (for users' own forms)."""
+        import skfem
+
+        kind = skfem.MeshLine1 if self.dim == 1 else skfem.MeshTri1
+        return kind(self.points.T.copy(), self.cells.T.copy())
+
+    def locate(self, x, candidates=8, tol=1e-10, outside="raise"):
+        """The cell containing each point and its barycentric coordinates there.
+
+        Candidate cells are the ones with the nearest centroids (a k-d tree); a point
+        in none of its candidates is tried against three times as many.
+
+        Parameters
+        ----------
+        x : ndarray, shape (k, d)
+        candidates : int
+            Nearest cells tried first.
+        tol : float
+            Barycentric coordinates down to −tol count as inside (points on edges).
+        outside : {"raise", "nearest", "mark"}
+            A point in no cell (outside Ω_h: beyond the inscribed polygon of a curved
+            wall) raises :class:`~siloheap.errors.CaseError`, is given the nearest
+            candidate cell with its coordinates clipped to that cell (projected onto
+            it), or is marked (cell −1, coordinates NaN).
+
+        Returns
+        -------
+        cell : ndarray of int, shape (k,)
+        bary : ndarray, shape (k, d + 1)
+        """
+        from scipy.spatial import cKDTree
+
+        x = np.asarray(x, dtype=float).reshape(-1, self.dim)
+        if self._tree is None:
+            self._tree = cKDTree(self.points[self.cells].mean(axis=1))
+        cell = np.full(len(x), -1)
+        bary = np.full((len(x), self.cells.shape[1]), np.nan)
+        todo = np.arange(len(x))
+        for k in (candidates, 3 * candidates):
+            if len(todo) == 0:
+                break
+            k = min(k, len(self.cells))
+            _, near = self._tree.query(x[todo], k=k)
+            near = near.reshape(len(todo), k)
+            origin = self.points[self.cells[near, 0]]  # (n, k, d)
+            lam = np.einsum("nkjd,nkd->nkj", self.grads[near][:, :, 1:], x[todo, None, :] - origin)
+            lam = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2)
+            worst = lam.min(axis=2)
+            found = worst >= -tol
+            hit = found.any(axis=1)
+            best = np.where(hit, found.argmax(axis=1), worst.argmax(axis=1))
+            rows = np.arange(len(todo))
+            take = hit | (outside == "nearest") & (k != candidates or len(self.cells) <= candidates)
+            cell[todo[take]] = near[rows[take], best[take]]
+            bary[todo[take]] = lam[rows[take], best[take]]
+            todo = todo[~take]
+        if outside == "nearest":
+            clipped = np.clip(bary, 0.0, None)
+            bary = clipped / clipped.sum(axis=1, keepdims=True)
+        elif outside == "raise" and len(todo):
+            raise CaseError("mesh", f"the point {x[todo[0]].tolist()} lies outside the mesh")
+        return cell, bary
+
+    def basis_integrals(self):
+        """∫ φ_i over Ω_h, shape (n,)."""
+        nv = self.cells.shape[1]
+        return np.bincount(self.cells.ravel(), np.repeat(self.measure / nv, nv), minlength=self.n)
+
+    def gradient(self, values):
+        """Cellwise gradient of a P1 function, shape (m, d)."""
+        return np.einsum("mkd,mk->md", self.grads, values[self.cells])
+
+    def to_nodes(self, cell_values):
+        """Measure-weighted mean of P0 values around each node, shape (n,)."""
+        nv = self.cells.shape[1]
+        weights = np.repeat(self.measure, nv)
+        num = np.bincount(self.cells.ravel(), weights * np.repeat(cell_values, nv), minlength=self.n)
+        den = np.bincount(self.cells.ravel(), weights, minlength=self.n)
+        return num / den
+
+    def stiffness(self, weight=None):
+        """∫ weight ∇φ_j·∇φ_i with a P0 weight (1 by default), as a CSR matrix (n, n).
+
+        Assembled edge by edge: the rows of a P1 stiffness matrix sum to zero, so its
+        diagonal is minus the sum of the edge entries.
+        """
+        import scipy.sparse as sp
+
+        if self._pattern is None:
+            nv = self.cells.shape[1]
+            pairs = [(a, b) for a in range(nv) for b in range(a + 1, nv)]
+            ends = np.sort(np.concatenate([self.cells[:, [a, b]] for a, b in pairs]), axis=1)
+            unique, inverse = np.unique(ends[:, 0] * self.n + ends[:, 1], return_inverse=True)
+            self._pattern = (pairs, inverse, unique // self.n, unique % self.n)
+        pairs, inverse, first, second = self._pattern
+        coef = self.measure if weight is None else self.measure * weight
+        local = np.concatenate([coef * np.einsum("md,md->m", self.grads[:, a], self.grads[:, b]) for a, b in pairs])
+        edge = np.bincount(inverse, local, minlength=len(first))
+        diagonal = -(np.bincount(first, edge, minlength=self.n) + np.bincount(second, edge, minlength=self.n))
+        nodes = np.arange(self.n)
+        rows = np.concatenate([first, second, nodes])
+        cols = np.concatenate([second, first, nodes])
+        return sp.csr_matrix((np.concatenate([edge, edge, diagonal]), (rows, cols)), shape=(self.n, self.n))
+
+
 def mesh_silo(silo, h, grid=None):
     """A P1 mesh of the silo with size about h.
 
@@ -29,24 +192,26 @@ def mesh_silo(silo, h, grid=None):
     ----------
     silo : siloheap.domains.Silo
     h : float
-    grid : siloheap.grid.Grid, optional
-        The case's grid, reused for the grid-aligned meshes.
+    grid : siloheap.discretisations.grid.Grid, optional
+        The evolution's grid of the same h, reused for the grid-aligned meshes.
 
     Returns
     -------
-    skfem.MeshLine1 or skfem.MeshTri1
+    Mesh
     """
-    import skfem
+    from .. import schema
 
+    h = schema.number(h, "grid.h")
     if silo.dim == 1 or silo.grid_aligned:
         if grid is None:
             from .grid import Grid
 
             grid = Grid(silo, h)
         if silo.dim == 1:
-            return skfem.MeshLine(grid.axes[0].copy())
-        points, cells = courant_triangulation(grid)
-        return skfem.MeshTri(points.T.copy(), cells.T.copy())
+            x = grid.axes[0]
+            n = len(x)
+            return Mesh(x[:, None].copy(), np.column_stack([np.arange(n - 1), np.arange(1, n)]))
+        return Mesh(*courant_triangulation(grid))
     return _triangle_mesh(silo, h)
 
 
@@ -60,19 +225,34 @@ def courant_triangulation(grid):
     cells : ndarray of int, shape (m, 3)
         Counter-clockwise triangles; each square gives (SW, SE, NE) and (SW, NE, NW).
     """
-    ny, nx = grid.shape
-    number = np.full(grid.shape, -1, dtype=np.int64)
-    number.reshape(-1)[grid.index] = np.arange(grid.n_active)
+    return grid.points.copy(), courant_cells(grid.shape, grid.index)
+
+
+def courant_cells(shape, index):
+    """The Courant triangles over the active nodes of a grid layout.
+
+    Parameters
+    ----------
+    shape : (Ny, Nx)
+    index : ndarray of int, shape (n,)
+        Flat indices of the active nodes; the triangles number them 0..n−1.
+
+    Returns
+    -------
+    ndarray of int, shape (m, 3)
+    """
+    ny, nx = shape
+    number = np.full(ny * nx, -1, dtype=np.int64)
+    number[index] = np.arange(len(index))
+    number = number.reshape(ny, nx)
     sw, se = number[:-1, :-1], number[:-1, 1:]
     nw, ne = number[1:, :-1], number[1:, 1:]
     full = (sw >= 0) & (se >= 0) & (nw >= 0) & (ne >= 0)
     sw, se, nw, ne = sw[full], se[full], nw[full], ne[full]
-    cells = np.concatenate([np.column_stack([sw, se, ne]), np.column_stack([sw, ne, nw])])
-    return grid.points.copy(), cells
+    return np.concatenate([np.column_stack([sw, se, ne]), np.column_stack([sw, ne, nw])])
 
 
 def _triangle_mesh(silo, h):
-    import skfem
     import triangle
 
     loops = silo.boundary_loops(h)
@@ -90,4 +270,4 @@ def _triangle_mesh(silo, h):
     max_area = AREA_FACTOR * np.sqrt(3.0) / 4.0 * h * h
     # Fixed-point notation: Triangle would read the "e" of 1e-05 as its -e switch.
     out = triangle.triangulate(geometry, f"pq{MIN_ANGLE:g}a{max_area:.17f}Q")
-    return skfem.MeshTri(out["vertices"].T.copy(), out["triangles"].T.astype(np.int64).copy())
+    return Mesh(out["vertices"], out["triangles"].astype(np.int64))

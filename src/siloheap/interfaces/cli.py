@@ -135,10 +135,11 @@ def _finite(x):
 
 
 def cmd_check(args):
+    from ..discretisations.grid import Grid
     from ..problem.case import load_case
 
     case = load_case(args.case)
-    g = case.grid
+    g = Grid(case.silo, case.h)
     summary = {
         "silo": case.silo.kind,
         "dim": case.dim,
@@ -186,9 +187,9 @@ def cmd_similarity(args):
 
 
 def cmd_evolve(args):
-    from ..problem.case import Case, load_case
+    from ..problem.case import load_case
     from ..solvers.evolution import Evolution
-    from ..solvers.trackers import Checkpoint, ProgressBar, load_checkpoint
+    from ..solvers.trackers import Checkpoint, ProgressBar
 
     _check_path("--out", args.out, OUT_SUFFIXES["evolve"])
     _check_path("--plot", args.plot, PLOT_SUFFIXES)
@@ -204,17 +205,11 @@ def cmd_evolve(args):
         snapshots=args.snapshots,
         backend=args.backend,
     )
-    state = None
-    if args.resume:
-        saved_case, saved_options, state = load_checkpoint(args.resume)
-        if Case.from_dict(saved_case).to_dict() != case.to_dict():
-            raise CaseError("--resume", f"{args.resume!r} was written for a different case")
-        if saved_options != options.to_dict():
-            raise CaseError("--resume", f"{args.resume!r} was written with other evolution options: {saved_options}")
+    evolution = Evolution(case, options)
+    state = evolution.resume(args.resume) if args.resume else None
     trackers = [ProgressBar(args.progress)]
     if args.checkpoint:
         trackers.append(Checkpoint(args.checkpoint, args.checkpoint_every))
-    evolution = Evolution(case, options)
     try:
         result = evolution.run(state=state, trackers=trackers, wall_time=args.wall_time)
     except EvolutionError as exc:

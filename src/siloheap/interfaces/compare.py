@@ -61,13 +61,13 @@ def fe_at_points(fe, points):
     U, V : ndarray, shape (n,)
         NaN at points outside the mesh (a curved wall's polygon Ω_h lies inside Ω).
     """
-    from ..solvers.fem import P1Space
+    from ..discretisations.mesh import Mesh
 
     if fe.points.shape[1] == 1:
         x = fe.points[:, 0]
         order = np.argsort(x)
         return np.interp(points[:, 0], x[order], fe.U[order]), np.interp(points[:, 0], x[order], fe.V[order])
-    cell, bary = P1Space(fe.points, fe.cells).locate(points)
+    cell, bary = Mesh(fe.points, fe.cells).locate(points, outside="mark")
     U = np.full(len(points), np.nan)
     V = np.full(len(points), np.nan)
     ok = cell >= 0
@@ -186,7 +186,7 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
     from ..problem.case import Case
     from ..problem.domains import Interval
     from ..problem.sources import Box
-    from ..solvers.evolution import EvolutionOptions
+    from ..solvers.options import EvolutionOptions
 
     tol = TABLE1_TOL if tol is None else tol
     rows = []

@@ -207,7 +207,7 @@ def _similarity_vs_evolution(out, name, source, title, quick):
         [fe, fd],
         Path(out) / name,
         ["similarity (FE)", "asymptotic profile (FD)"],
-        title=f"{title}; N = {case.grid.shape[1]}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
+        title=f"{title}; N = {len(fd.axis_x)}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
         f"‖v^e − v^d‖∞ = {errors['v_err']:.2e} (FD stopped at t = {fd.t:.1f})",
     )
     return [Path(out) / name]

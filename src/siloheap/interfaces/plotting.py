@@ -66,15 +66,9 @@ def profile_axes(ax_u, ax_v, x, upper, lower, label=None, **style):
 
 def grid_triangulation(result):
     """Triangles over the active grid nodes of a 2D evolution result, shape (m, 3)."""
-    ny, nx = result.grid_shape
-    number = np.full(ny * nx, -1, dtype=np.int64)
-    number[result.grid_index] = np.arange(len(result.grid_index))
-    number = number.reshape(ny, nx)
-    sw, se, nw, ne = number[:-1, :-1], number[:-1, 1:], number[1:, :-1], number[1:, 1:]
-    full = (sw >= 0) & (se >= 0) & (nw >= 0) & (ne >= 0)
-    return np.concatenate(
-        [np.column_stack([sw[full], se[full], ne[full]]), np.column_stack([sw[full], ne[full], nw[full]])]
-    )
+    from ..discretisations.mesh import courant_cells
+
+    return courant_cells(tuple(result.grid_shape), result.grid_index)
 
 
 def _triangles(result):

@@ -3,15 +3,16 @@
 A silo is plain data — its shape and size — with the geometric queries the solvers
 need: bounds, measure, whether points, balls and boxes lie inside it, and (in 2D)
 boundary loops for a mesher. Meshes and grids are built from silos elsewhere
-(:mod:`siloheap.meshing`, :mod:`siloheap.grid`).
+(:mod:`siloheap.discretisations`).
 """
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
 import numpy as np
 
+from .. import schema
 from ..errors import CaseError
 from . import geometry
 
@@ -33,22 +34,20 @@ INSIDE_RTOL = 1e-9
 
 
 def _as_point(value, dim, key):
-    arr = np.asarray(value, dtype=float).reshape(-1)
-    if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
-        raise CaseError(key, f"must be a list of {dim} finite numbers (got {value!r})")
-    return arr
+    return schema.vector(value, dim, key)
 
 
 def _positive(value, key):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-        raise CaseError(key, f"must be a positive number (got {value!r})")
-    return float(value)
+    return schema.number(value, key)
 
 
-class Silo(ABC):
-    """A silo cross-section Ω ⊂ ℝ^d (d = 1 or 2), closed: walls belong to it."""
+class Silo(schema.Table, ABC, family="silo", selector="shape"):
+    """A silo cross-section Ω ⊂ ℝ^d (d = 1 or 2), closed: walls belong to it.
 
-    kind: ClassVar[str]
+    Each shape is a frozen dataclass registered under its ``shape`` name
+    (``Silo.registry``); its fields are the keys of the ``[silo]`` table.
+    """
+
     dim: ClassVar[int]
     #: True when every wall lies on a line x = const or y = const through the corner
     #: of the bounding box, so that a grid whose spacing divides the extents has its
@@ -92,9 +91,16 @@ class Silo(ABC):
     def contains_box(self, lower, upper):
         """Whether the closed box [lower, upper] lies in the closed silo."""
 
-    @abstractmethod
     def params(self):
         """The case-file keys that describe this silo, as a dict."""
+        out = {"shape": self.kind}
+        for f in fields(self):
+            if f.init:
+                value = getattr(self, f.name)
+                out[f.name] = [list(v) for v in value] if f.name == "vertices" else (
+                    list(value) if isinstance(value, tuple) else float(value)
+                )
+        return out
 
     @property
     def diameter(self):
@@ -126,11 +132,10 @@ def _points(points, dim):
 
 
 @dataclass(frozen=True)
-class Interval(Silo):
+class Interval(Silo, kind="interval"):
     """The interval Ω = (0, length)."""
 
-    length: float = 1.0
-    kind: ClassVar[str] = "interval"
+    length: float
     dim: ClassVar[int] = 1
     grid_aligned: ClassVar[bool] = True
 
@@ -155,16 +160,13 @@ class Interval(Silo):
     def contains_box(self, lower, upper):
         return bool(self.contains([lower, upper]).all())
 
-    def params(self):
-        return {"shape": self.kind, "length": float(self.length)}
 
 
 @dataclass(frozen=True)
-class Rectangle(Silo):
+class Rectangle(Silo, kind="rectangle"):
     """The rectangle Ω = (0, Lx) × (0, Ly)."""
 
-    size: tuple = (1.0, 1.0)
-    kind: ClassVar[str] = "rectangle"
+    size: tuple
     dim: ClassVar[int] = 2
     grid_aligned: ClassVar[bool] = True
 
@@ -193,20 +195,17 @@ class Rectangle(Silo):
     def contains_box(self, lower, upper):
         return bool(self.contains([lower, upper]).all())
 
-    def params(self):
-        return {"shape": self.kind, "size": list(self.size)}
 
     def boundary_loops(self, h):
         return [_polyline(_rectangle_vertices(np.zeros(2), np.array(self.size)), h)]
 
 
 @dataclass(frozen=True)
-class Disk(Silo):
+class Disk(Silo, kind="disk"):
     """The disk |x − center| < radius: a cylindrical silo."""
 
-    radius: float = 1.0
+    radius: float
     center: tuple = (0.0, 0.0)
-    kind: ClassVar[str] = "disk"
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
@@ -232,20 +231,17 @@ class Disk(Silo):
     def contains_box(self, lower, upper):
         return bool(self.contains(_rectangle_vertices(lower, upper)).all())
 
-    def params(self):
-        return {"shape": self.kind, "radius": float(self.radius), "center": list(self.center)}
 
     def boundary_loops(self, h):
         return [_circle(np.array(self.center), self.radius, h)]
 
 
 @dataclass(frozen=True)
-class Ellipse(Silo):
+class Ellipse(Silo, kind="ellipse"):
     """The ellipse ((x − cx)/a)² + ((y − cy)/b)² < 1 with axes along x and y."""
 
-    semi_axes: tuple = (1.0, 0.5)
+    semi_axes: tuple
     center: tuple = (0.0, 0.0)
-    kind: ClassVar[str] = "ellipse"
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
@@ -276,21 +272,18 @@ class Ellipse(Silo):
     def contains_box(self, lower, upper):
         return bool(self.contains(_rectangle_vertices(lower, upper)).all())
 
-    def params(self):
-        return {"shape": self.kind, "semi_axes": list(self.semi_axes), "center": list(self.center)}
 
     def boundary_loops(self, h):
         return [_ellipse(np.array(self.center), np.array(self.semi_axes), h)]
 
 
 @dataclass(frozen=True)
-class Annulus(Silo):
+class Annulus(Silo, kind="annulus"):
     """The annulus inner_radius < |x − center| < radius: a silo with a central column."""
 
-    radius: float = 1.0
-    inner_radius: float = 0.25
+    radius: float
+    inner_radius: float
     center: tuple = (0.0, 0.0)
-    kind: ClassVar[str] = "annulus"
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
@@ -329,13 +322,6 @@ class Annulus(Silo):
         nearest = np.clip(np.array(self.center), lower, upper)
         return bool(np.linalg.norm(nearest - np.array(self.center)) >= self.inner_radius - self._tol(None))
 
-    def params(self):
-        return {
-            "shape": self.kind,
-            "radius": float(self.radius),
-            "inner_radius": float(self.inner_radius),
-            "center": list(self.center),
-        }
 
     def boundary_loops(self, h):
         c = np.array(self.center)
@@ -346,20 +332,14 @@ class Annulus(Silo):
 
 
 @dataclass(frozen=True)
-class Polygon(Silo):
+class Polygon(Silo, kind="polygon"):
     """A simple polygon given by its vertices (either orientation)."""
 
-    vertices: tuple = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
-    kind: ClassVar[str] = "polygon"
+    vertices: tuple
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
-        try:
-            verts = np.asarray(self.vertices, dtype=float)
-        except (TypeError, ValueError):
-            raise CaseError("silo.vertices", "must be a list of [x, y] pairs") from None
-        if verts.ndim != 2 or verts.shape[1] != 2 or len(verts) < 3 or not np.all(np.isfinite(verts)):
-            raise CaseError("silo.vertices", f"must be a list of at least three [x, y] pairs (got {self.vertices!r})")
+        verts = schema.points(self.vertices, 2, "silo.vertices", least=3)
         if not geometry.polygon_is_simple(verts):
             raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
         if geometry.polygon_area(verts) < 0:
@@ -390,20 +370,17 @@ class Polygon(Silo):
             )
         )
 
-    def params(self):
-        return {"shape": self.kind, "vertices": [list(v) for v in self.vertices]}
 
     def boundary_loops(self, h):
         return [_polyline(self._verts, h)]
 
 
 @dataclass(frozen=True)
-class LShape(Polygon):
+class LShape(Polygon, kind="lshape"):
     """The L-shaped silo (0, size)² minus its upper-right quarter [size/2, size]²."""
 
     size: float = 1.0
     vertices: tuple = field(init=False, default=())
-    kind: ClassVar[str] = "lshape"
     grid_aligned: ClassVar[bool] = True
 
     def __post_init__(self):
@@ -412,11 +389,9 @@ class LShape(Polygon):
         object.__setattr__(self, "vertices", verts)
         super().__post_init__()
 
-    def params(self):
-        return {"shape": self.kind, "size": float(self.size)}
 
 
-SILO_KINDS = {cls.kind: cls for cls in (Interval, Rectangle, Disk, Ellipse, Annulus, Polygon, LShape)}
+SILO_KINDS = Silo.registry
 
 
 def _rectangle_vertices(lower, upper):

@@ -2,13 +2,13 @@
 
 from dataclasses import dataclass
 
-from ..errors import CaseError
+from .. import schema
 
 __all__ = ["Material"]
 
 
 @dataclass(frozen=True)
-class Material:
+class Material(schema.Table):
     r"""Constants of the two-layer model
 
     .. math::
@@ -36,6 +36,4 @@ class Material:
 
     def __post_init__(self):
         for name in ("alpha", "beta", "gamma"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0 and value < float("inf")):
-                raise CaseError(f"material.{name}", f"must be a positive number (got {value!r})")
+            object.__setattr__(self, name, schema.number(getattr(self, name), f"material.{name}"))

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import schema
 from ..errors import CaseError
 from . import geometry
 
@@ -33,22 +34,8 @@ FUNCTION_GAUSS_POINTS = 4
 CLIP_LEVELS = 4
 
 
-def _number(value, key, positive=True):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise CaseError(key, f"must be a finite number (got {value!r})")
-    if positive and value <= 0:
-        raise CaseError(key, f"must be positive (got {value!r})")
-    return float(value)
-
-
-def _vector(value, dim, key):
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise CaseError(key, f"must be a list of {dim} numbers (got {value!r})") from None
-    if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
-        raise CaseError(key, f"must be a list of {dim} finite numbers (got {value!r})")
-    return arr
+_number = schema.number
+_vector = schema.vector
 
 
 def _block(bounds, lower, upper):
@@ -72,42 +59,38 @@ def _overlap(lo, hi, a, b):
     return np.clip(np.minimum(hi, b) - np.maximum(lo, a), 0.0, None)
 
 
-def _simplices(mesh):
-    """Vertex coordinates of the mesh's elements, shape (m, d + 1, d)."""
-    return mesh.p.T[mesh.t.T]
-
-
-def _barycentric(simplex, x):
-    """Barycentric coordinates of points x (k, d) in simplices (k, d + 1, d)."""
-    edges = simplex[:, 1:] - simplex[:, :1]
-    lam = np.linalg.solve(np.swapaxes(edges, 1, 2), (x - simplex[:, 0])[..., None])[..., 0]
-    return np.column_stack([1.0 - lam.sum(axis=1), lam])
+def _nodal(mesh, local):
+    """Sum cellwise contributions local (m, d + 1) into a nodal vector (n,)."""
+    return np.bincount(mesh.cells.ravel(), local.ravel(), minlength=len(mesh.points))
 
 
 def _interval_load(mesh, a, b, intensity):
     """Exact P1 load of intensity · 1_[a, b] on a 1D mesh."""
-    x = _simplices(mesh)[:, :, 0]
+    x = mesh.simplices[:, :, 0]
     lo, hi = x.min(axis=1), x.max(axis=1)
     length = _overlap(lo, hi, a, b)
     mid = 0.5 * (np.maximum(lo, a) + np.minimum(hi, b))
     lam_hi = (mid - x[:, 0]) / (x[:, 1] - x[:, 0])
     local = intensity * length[:, None] * np.column_stack([1.0 - lam_hi, lam_hi])
-    return np.bincount(mesh.t.T.ravel(), local.ravel(), minlength=mesh.p.shape[1])
+    return _nodal(mesh, local)
 
 
 def _clipped_load(mesh, level_set, classify, lower, upper, intensity):
     """P1 load of intensity · 1_R for a region R inside the box [lower, upper] (2D)."""
-    simplex = _simplices(mesh)
+    simplex = mesh.simplices
     smin, smax = simplex.min(axis=1), simplex.max(axis=1)
     near = np.all((smax >= lower) & (smin <= upper), axis=1)
     local = geometry.clipped_triangle_moments(simplex[near], level_set, levels=CLIP_LEVELS, classify=classify)
-    return np.bincount(mesh.t.T[near].ravel(), intensity * local.ravel(), minlength=mesh.p.shape[1])
+    return np.bincount(mesh.cells[near].ravel(), intensity * local.ravel(), minlength=len(mesh.points))
 
 
-class _Term:
-    """One term of a source. Subclasses implement the integrals listed in the module."""
+class _Term(schema.Table, family="source", selector="kind"):
+    """One term of a source. Subclasses implement the integrals listed in the module.
 
-    kind = ""
+    Each kind that a case file can name is a dataclass registered under it
+    (``_Term.registry``); its fields are the keys of a ``[[source]]`` table.
+    """
+
     time_dependent = False
 
     def validate(self, silo, key):
@@ -145,18 +128,17 @@ class _Term:
         raise NotImplementedError
 
     def load(self, mesh, silo):
-        """P1 load vector ∫ f φ_i, shape (n_nodes,), on a scikit-fem mesh."""
+        """P1 load vector ∫ f φ_i, shape (n_nodes,), on a :class:`~siloheap.discretisations.mesh.Mesh`."""
         raise NotImplementedError
 
 
 @dataclass
-class Box(_Term):
+class Box(_Term, kind="box"):
     """intensity on the box [lower, upper] (an interval in 1D)."""
 
     lower: np.ndarray
     upper: np.ndarray
     intensity: float
-    kind = "box"
 
     def validate(self, silo, key):
         self.lower = _vector(self.lower, silo.dim, f"{key}.lower")
@@ -196,7 +178,7 @@ class Box(_Term):
 
 
 @dataclass
-class Ball(_Term):
+class Ball(_Term, kind="ball"):
     """intensity on the ball |x − center| ≤ radius; optionally moving along a path.
 
     A ``path`` is a list of rows [t, x] (1D) or [t, x, y] (2D): the centre moves
@@ -204,11 +186,10 @@ class Ball(_Term):
     (after) them.
     """
 
-    center: np.ndarray
+    center: np.ndarray | None = field(metadata={"optional": True})
     radius: float
     intensity: float
     path: np.ndarray | None = None
-    kind = "ball"
 
     @property
     def time_dependent(self):
@@ -217,6 +198,8 @@ class Ball(_Term):
     def validate(self, silo, key):
         self.radius = _number(self.radius, f"{key}.radius")
         self.intensity = _number(self.intensity, f"{key}.intensity")
+        if (self.center is None) == (self.path is None):
+            raise CaseError(key, "a ball needs exactly one of center (fixed) or path (moving)")
         if self.path is None:
             self.center = _vector(self.center, silo.dim, f"{key}.center")
             if not silo.contains_ball(self.center, self.radius):
@@ -224,14 +207,7 @@ class Ball(_Term):
                     key, f"the ball of radius {self.radius} at {self.center.tolist()} is not inside the silo"
                 )
             return
-        if self.center is not None:
-            raise CaseError(f"{key}.center", "give either center or path, not both")
-        try:
-            path = np.asarray(self.path, dtype=float)
-        except (TypeError, ValueError):
-            raise CaseError(f"{key}.path", "must be a list of rows [t, x(, y)]") from None
-        if path.ndim != 2 or path.shape[1] != 1 + silo.dim or len(path) < 2 or not np.all(np.isfinite(path)):
-            raise CaseError(f"{key}.path", f"must be at least two rows [t, {'x' if silo.dim == 1 else 'x, y'}]")
+        path = schema.points(self.path, 1 + silo.dim, f"{key}.path", least=2)
         if np.any(np.diff(path[:, 0]) <= 0):
             raise CaseError(f"{key}.path", "the times must increase strictly")
         self.path = path
@@ -289,12 +265,11 @@ class Ball(_Term):
 
 
 @dataclass
-class Point(_Term):
+class Point(_Term, kind="point"):
     """A Dirac source: mass per unit time poured at the point ``at``."""
 
     at: np.ndarray
     mass: float
-    kind = "point"
 
     def validate(self, silo, key):
         self.at = _vector(self.at, silo.dim, f"{key}.at")
@@ -328,21 +303,18 @@ class Point(_Term):
 
     def load(self, mesh, silo):
         # SPEC §4.5: a Dirac enters the load vector as the basis functions at the point.
-        finder = mesh.element_finder()
-        element = np.atleast_1d(finder(*self.at[:, None]))
-        if element.size == 0 or element[0] < 0:
-            raise CaseError("source", f"the point source at {self.at.tolist()} lies outside the mesh")
-        simplex = _simplices(mesh)[element[:1]]
-        lam = _barycentric(simplex, self.at[None, :])[0]
-        return np.bincount(mesh.t[:, element[0]], self.mass * lam, minlength=mesh.p.shape[1])
+        # A point on a curved wall (or just inside it) may lie outside the inscribed
+        # polygon Ω_h: its mass goes to the nearest cell, at the barycentric
+        # coordinates clipped to that cell (so it stays on the cell's wall edge).
+        cell, lam = mesh.locate(self.at[None, :], outside="nearest")
+        return np.bincount(mesh.cells[cell[0]], self.mass * lam[0], minlength=len(mesh.points))
 
 
 @dataclass
-class Uniform(_Term):
+class Uniform(_Term, kind="uniform"):
     """A uniform rain of the given intensity over the whole silo."""
 
     intensity: float
-    kind = "uniform"
 
     def validate(self, silo, key):
         self.intensity = _number(self.intensity, f"{key}.intensity")
@@ -362,11 +334,7 @@ class Uniform(_Term):
         return (slice(None), slice(None)), masses
 
     def load(self, mesh, silo):
-        simplex = _simplices(mesh)
-        edges = simplex[:, 1:] - simplex[:, :1]
-        measure = np.abs(np.linalg.det(edges)) / np.prod(np.arange(1, silo.dim + 1))
-        nv = silo.dim + 1
-        return np.bincount(mesh.t.T.ravel(), np.repeat(self.intensity * measure / nv, nv), minlength=mesh.p.shape[1])
+        return self.intensity * mesh.basis_integrals()
 
 
 @dataclass
@@ -430,7 +398,7 @@ class Function(_Term):
         return (slice(None), slice(None)), np.einsum("jiab,ja,ib->ji", values, w[1], w[0])
 
     def load(self, mesh, silo):
-        simplex = _simplices(mesh)
+        simplex = mesh.simplices
         dim = silo.dim
         if dim == 1:
             nodes, weights = np.polynomial.legendre.leggauss(FUNCTION_GAUSS_POINTS)
@@ -438,12 +406,10 @@ class Function(_Term):
             w = 0.5 * weights
         else:
             lam, w = _triangle_rule(FUNCTION_GAUSS_POINTS)
-        edges = simplex[:, 1:] - simplex[:, :1]
-        measure = np.abs(np.linalg.det(edges)) / (1 if dim == 1 else 2)
         x = np.einsum("qv,mvd->mqd", lam, simplex)
         values = self(x.reshape(-1, dim), 0.0).reshape(x.shape[:2])
-        local = measure[:, None] * np.einsum("mq,q,qv->mv", values, w, lam)
-        return np.bincount(mesh.t.T.ravel(), local.ravel(), minlength=mesh.p.shape[1])
+        local = mesh.measure[:, None] * np.einsum("mq,q,qv->mv", values, w, lam)
+        return _nodal(mesh, local)
 
 
 def _triangle_rule(n):
@@ -460,7 +426,8 @@ def _triangle_rule(n):
     return np.column_stack([1 - x - y, x, y]), weights
 
 
-SOURCE_KINDS = {cls.kind: cls for cls in (Box, Ball, Point, Uniform)}
+#: The kinds a case file can name (functions are given from Python).
+SOURCE_KINDS = _Term.registry
 
 
 class Source:
@@ -519,7 +486,7 @@ class Source:
         return masses
 
     def load(self, mesh, silo):
-        """P1 load vector ∫ f φ_i on a scikit-fem mesh, shape (n_nodes,)."""
+        """P1 load vector ∫ f φ_i on a mesh, shape (n_nodes,)."""
         if self.time_dependent:
             raise CaseError("source", "a similarity solution needs a source that does not change with time")
         return sum(term.load(mesh, silo) for term in self.terms)

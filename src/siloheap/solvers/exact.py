@@ -300,9 +300,9 @@ def exact_similarity(case):
 
     if not isinstance(case.silo, (Interval, Disk)):
         raise _no_closed_form(case.silo)  # before meshing
-    mesh = mesh_silo(case.silo, case.h, case.grid)
-    points = mesh.p.T.copy()
+    mesh = mesh_silo(case.silo, case.h)
+    points = mesh.points.copy()
     U, V, c = exact_at(case, points)
     return SimilarityResult(
-        points=points, U=U, V=V, c=c, cells=mesh.t.T.copy(), meta={"method": "exact", "case": case.to_dict()}
+        points=points, U=U, V=V, c=c, cells=mesh.cells.copy(), meta={"method": "exact", "case": case.to_dict()}
     )

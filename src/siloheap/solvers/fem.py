@@ -26,8 +26,12 @@ import time
 
 import numpy as np
 
+from ..discretisations.mesh import Mesh
 from ..errors import CaseError
 from ..results import SimilarityResult
+
+#: The P1/P0 spaces are the nodal and cellwise functions of the mesh itself.
+P1Space = Mesh
 
 __all__ = ["P1Space", "solve_neumann", "solve_similarity", "SOLVERS", "AMG_RTOL", "DIRECT_MAX_NODES"]
 
@@ -45,133 +49,6 @@ COMPATIBILITY_RTOL = 1e-10
 AMG_MAX_COARSE = 1000
 #: Iteration cap of AMG–CG; reaching it is an error, not a silent result.
 AMG_MAXITER = 500
-
-
-class P1Space:
-    """P1 (nodal) and P0 (cellwise) spaces on a simplicial mesh, with assembly.
-
-    Parameters
-    ----------
-    points : ndarray, shape (n, d)
-    cells : ndarray of int, shape (m, d + 1)
-
-    Attributes
-    ----------
-    measure : ndarray, shape (m,)
-        Length or area of each cell.
-    grads : ndarray, shape (m, d + 1, d)
-        Gradients of the barycentric coordinates (the P1 basis) on each cell.
-    """
-
-    def __init__(self, points, cells):
-        self.points = np.asarray(points, dtype=float)
-        self.cells = np.asarray(cells, dtype=np.int64)
-        self.n = len(self.points)
-        d = self.points.shape[1]
-        x = self.points[self.cells]
-        edges = np.swapaxes(x[:, 1:] - x[:, :1], 1, 2)  # (m, d, d), columns are edges
-        if d == 1:
-            det = edges[:, 0, 0]
-            inv = (1.0 / det)[:, None, None]
-        else:
-            det = edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0]
-            inv = np.empty_like(edges)
-            inv[:, 0, 0], inv[:, 1, 1] = edges[:, 1, 1] / det, edges[:, 0, 0] / det
-            inv[:, 0, 1], inv[:, 1, 0] = -edges[:, 0, 1] / det, -edges[:, 1, 0] / det
-        if np.any(det == 0):
-            raise CaseError("mesh", "degenerate element (zero area)")
-        self.measure = np.abs(det) / (1.0 if d == 1 else 2.0)
-        self.grads = np.empty((len(self.cells), d + 1, d))
-        self.grads[:, 1:] = inv
-        self.grads[:, 0] = -inv.sum(axis=1)
-        self._pattern = None
-
-    def locate(self, x, candidates=8, tol=1e-10):
-        """The cell containing each point and its barycentric coordinates there.
-
-        Candidate cells are the ones with the nearest centroids (a k-d tree); a point
-        in none of its candidates is tried against three times as many, and is then
-        reported outside (cell −1, coordinates NaN).
-
-        Parameters
-        ----------
-        x : ndarray, shape (k, d)
-        candidates : int
-            Nearest cells tried first.
-        tol : float
-            Barycentric coordinates down to −tol count as inside (points on edges).
-
-        Returns
-        -------
-        cell : ndarray of int, shape (k,)
-        bary : ndarray, shape (k, d + 1)
-        """
-        from scipy.spatial import cKDTree
-
-        x = np.asarray(x, dtype=float)
-        centroids = self.points[self.cells].mean(axis=1)
-        tree = cKDTree(centroids)
-        cell = np.full(len(x), -1)
-        bary = np.full((len(x), self.cells.shape[1]), np.nan)
-        todo = np.arange(len(x))
-        for k in (candidates, 3 * candidates):
-            if len(todo) == 0:
-                break
-            k = min(k, len(self.cells))
-            _, near = tree.query(x[todo], k=k)
-            near = near.reshape(len(todo), k)
-            origin = self.points[self.cells[near, 0]]  # (n, k, d)
-            lam = np.einsum("nkjd,nkd->nkj", self.grads[near][:, :, 1:], x[todo, None, :] - origin)
-            lam = np.concatenate([1.0 - lam.sum(axis=2, keepdims=True), lam], axis=2)
-            inside = lam.min(axis=2) >= -tol
-            found = inside.any(axis=1)
-            first = inside.argmax(axis=1)
-            rows = np.flatnonzero(found)
-            cell[todo[rows]] = near[rows, first[rows]]
-            bary[todo[rows]] = lam[rows, first[rows]]
-            todo = todo[~found]
-        return cell, bary
-
-    def basis_integrals(self):
-        """∫ φ_i over Ω_h, shape (n,)."""
-        nv = self.cells.shape[1]
-        return np.bincount(self.cells.ravel(), np.repeat(self.measure / nv, nv), minlength=self.n)
-
-    def gradient(self, values):
-        """Cellwise gradient of a P1 function, shape (m, d)."""
-        return np.einsum("mkd,mk->md", self.grads, values[self.cells])
-
-    def to_nodes(self, cell_values):
-        """Measure-weighted mean of P0 values around each node, shape (n,)."""
-        nv = self.cells.shape[1]
-        weights = np.repeat(self.measure, nv)
-        num = np.bincount(self.cells.ravel(), weights * np.repeat(cell_values, nv), minlength=self.n)
-        den = np.bincount(self.cells.ravel(), weights, minlength=self.n)
-        return num / den
-
-    def stiffness(self, weight=None):
-        """∫ weight ∇φ_j·∇φ_i with a P0 weight (1 by default), as a CSR matrix (n, n).
-
-        Assembled edge by edge: the rows of a P1 stiffness matrix sum to zero, so its
-        diagonal is minus the sum of the edge entries.
-        """
-        import scipy.sparse as sp
-
-        if self._pattern is None:
-            nv = self.cells.shape[1]
-            pairs = [(a, b) for a in range(nv) for b in range(a + 1, nv)]
-            ends = np.sort(np.concatenate([self.cells[:, [a, b]] for a, b in pairs]), axis=1)
-            unique, inverse = np.unique(ends[:, 0] * self.n + ends[:, 1], return_inverse=True)
-            self._pattern = (pairs, inverse, unique // self.n, unique % self.n)
-        pairs, inverse, first, second = self._pattern
-        coef = self.measure if weight is None else self.measure * weight
-        local = np.concatenate([coef * np.einsum("md,md->m", self.grads[:, a], self.grads[:, b]) for a, b in pairs])
-        edge = np.bincount(inverse, local, minlength=len(first))
-        diagonal = -(np.bincount(first, edge, minlength=self.n) + np.bincount(second, edge, minlength=self.n))
-        nodes = np.arange(self.n)
-        rows = np.concatenate([first, second, nodes])
-        cols = np.concatenate([second, first, nodes])
-        return sp.csr_matrix((np.concatenate([edge, edge, diagonal]), (rows, cols)), shape=(self.n, self.n))
 
 
 def _check_solver(solver):
@@ -242,8 +119,8 @@ def solve_similarity(case, solver="auto", mesh=None):
     ----------
     case : siloheap.case.Case
     solver : {"auto", "direct", "amg"}
-    mesh : skfem mesh, optional
-        Defaults to :func:`siloheap.meshing.mesh_silo` of the case.
+    mesh : siloheap.discretisations.mesh.Mesh, optional
+        Defaults to :func:`~siloheap.discretisations.mesh.mesh_silo` of the case.
 
     Returns
     -------
@@ -260,11 +137,11 @@ def solve_similarity(case, solver="auto", mesh=None):
     clock = time.perf_counter()
     mat = case.material
     if mesh is None:
-        mesh = mesh_silo(case.silo, case.h, case.grid)
+        mesh = mesh_silo(case.silo, case.h)
     timings["mesh"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    space = P1Space(mesh.p.T, mesh.t.T)
+    space = mesh
     load = case.source.load(mesh, case.silo)
     ones = space.basis_integrals()
     c_h = load.sum() / ones.sum()

@@ -48,19 +48,55 @@ Finzi Vita, MASCOT 2015, §4; SPEC §5.
 """
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-__all__ = ["TRANSPORTS", "SLOPES", "N_STATS", "STATS", "step_numpy", "numba_step", "stability_rate"]
+from .options import SLOPES, TRANSPORTS
 
-#: Transport formulas and slope choices: the integer flag a kernel takes is the
-#: position of the name here.
-TRANSPORTS = ("conservative", "node")
-SLOPES = ("godunov", "maxabs")
-#: The statistics a step writes for each row (and, in the last row, for the grid).
-STATS = ("outflow_max", "du_min", "du_max", "du_sum", "v_min", "not_finite", "du_volume", "v_max")
+__all__ = [
+    "TRANSPORTS",
+    "SLOPES",
+    "STATS",
+    "N_STATS",
+    "StepStats",
+    "PARAMS",
+    "step_parameters",
+    "step_numpy",
+    "numba_step",
+    "stability_rate",
+]
+
+
+class StepStats(NamedTuple):
+    """What one step reports about the grid (the last row of a kernel's ``stats``)."""
+
+    outflow_max: float  #: largest outflow-and-erosion rate of the starting state
+    du_min: float  #: smallest growth δu = u^{n+1} − u^n over the active nodes
+    du_max: float  #: largest growth
+    du_sum: float  #: Σ δu over the active nodes
+    v_min: float  #: smallest new v over the active nodes
+    not_finite: float  #: 1 when a new value is not finite, else 0
+    du_volume: float  #: Σ |cell| δu
+    v_max: float  #: largest new v over the active nodes
+
+
+#: The statistics a step writes for each row (and, in the last row, for the grid):
+#: the column of each is its position here.
+STATS = StepStats._fields
 N_STATS = len(STATS)
+OUTFLOW_MAX, DU_MIN, DU_MAX, DU_SUM, V_MIN, NOT_FINITE, DU_VOLUME, V_MAX = range(N_STATS)
+
+#: The scalars of a step, packed into one float array (the kernels read them by
+#: these positions); the flags are positions in TRANSPORTS and SLOPES.
+PARAMS = ("inv_hx", "inv_hy", "alpha", "beta", "gamma", "dt", "transport", "slope")
+INV_HX, INV_HY, ALPHA, BETA, GAMMA, DT, TRANSPORT, SLOPE = range(len(PARAMS))
+
+
+def step_parameters(inv_hx, inv_hy, alpha, beta, gamma, dt, transport=0, slope=0):
+    """The ``params`` array of a step, shape (len(PARAMS),)."""
+    return np.array([inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope], dtype=float)
 
 
 def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
@@ -97,16 +133,13 @@ def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
 def _reduce_rows_numpy(stats):
     """Combine the per-row statistics stats[:-1] into the last row, stats[-1]."""
     rows = stats[:-1]
-    stats[-1] = [
-        rows[:, 0].max(),
-        rows[:, 1].min(),
-        rows[:, 2].max(),
-        rows[:, 3].sum(),
-        rows[:, 4].min(),
-        rows[:, 5].max(),
-        rows[:, 6].sum(),
-        rows[:, 7].max(),
-    ]
+    total = stats[-1]
+    for k in (OUTFLOW_MAX, DU_MAX, NOT_FINITE, V_MAX):
+        total[k] = rows[:, k].max()
+    for k in (DU_MIN, V_MIN):
+        total[k] = rows[:, k].min()
+    for k in (DU_SUM, DU_VOLUME):
+        total[k] = rows[:, k].sum()
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -117,14 +150,14 @@ def _reduce_rows(stats):
     total[:] = stats[0]
     for j in range(1, ny):
         row = stats[j]
-        total[0] = max(total[0], row[0])
-        total[1] = min(total[1], row[1])
-        total[2] = max(total[2], row[2])
-        total[3] += row[3]
-        total[4] = min(total[4], row[4])
-        total[5] = max(total[5], row[5])
-        total[6] += row[6]
-        total[7] = max(total[7], row[7])
+        total[OUTFLOW_MAX] = max(total[OUTFLOW_MAX], row[OUTFLOW_MAX])
+        total[DU_MIN] = min(total[DU_MIN], row[DU_MIN])
+        total[DU_MAX] = max(total[DU_MAX], row[DU_MAX])
+        total[DU_SUM] += row[DU_SUM]
+        total[V_MIN] = min(total[V_MIN], row[V_MIN])
+        total[NOT_FINITE] = max(total[NOT_FINITE], row[NOT_FINITE])
+        total[DU_VOLUME] += row[DU_VOLUME]
+        total[V_MAX] = max(total[V_MAX], row[V_MAX])
 
 
 def _differences(u, mask, inv_h, axis):
@@ -159,9 +192,7 @@ def _shift(a, offset, axis):
     return out
 
 
-def step_numpy(
-    u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
-):
+def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
     """Reference step in plain numpy (see the module docstring).
 
     Parameters
@@ -176,17 +207,17 @@ def step_numpy(
         1 / (x-extent of the control volumes).
     inv_ext_y : ndarray, shape (Ny,)
         1 / (y-extent of the control volumes) (unused when Ny = 1).
-    inv_hx, inv_hy : float
-        1 / grid spacing along x and y.
-    alpha, beta, gamma, dt : float
-    transport, slope : int
-        Flags from :data:`TRANSPORTS` and :data:`SLOPES`.
+    params : ndarray, shape (len(PARAMS),)
+        1 / grid spacing along x and y, α, β, γ, Δt and the flags from
+        :data:`TRANSPORTS` and :data:`SLOPES` (:func:`step_parameters`).
     u_out, v_out : ndarray, shape (Ny, Nx)
         Receive the state at step n + 1.
     stats : ndarray, shape (Ny + 1, N_STATS)
         Receives the statistics (:data:`STATS`) of each row, and in its last row
-        those of the grid.
+        those of the grid; the columns are :data:`STATS`.
     """
+    inv_hx, inv_hy, alpha, beta, gamma, dt = params[:TRANSPORT]
+    transport, slope = int(params[TRANSPORT]), int(params[SLOPE])
     m = mask.astype(bool)
     grads, transport_terms = [], []
     outflow = np.zeros_like(u)
@@ -218,14 +249,14 @@ def step_numpy(
     outflow += np.maximum(-exchange, 0.0)
     big = np.inf
     rows = stats[:-1]
-    rows[:, 0] = np.where(m, outflow, 0.0).max(axis=1)
-    rows[:, 1] = np.where(m, du, big).min(axis=1)
-    rows[:, 2] = np.where(m, du, -big).max(axis=1)
-    rows[:, 3] = du.sum(axis=1)
-    rows[:, 4] = np.where(m, v_new, big).min(axis=1)
-    rows[:, 5] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
-    rows[:, 6] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
-    rows[:, 7] = np.where(m, v_new, -big).max(axis=1)
+    rows[:, OUTFLOW_MAX] = np.where(m, outflow, 0.0).max(axis=1)
+    rows[:, DU_MIN] = np.where(m, du, big).min(axis=1)
+    rows[:, DU_MAX] = np.where(m, du, -big).max(axis=1)
+    rows[:, DU_SUM] = du.sum(axis=1)
+    rows[:, V_MIN] = np.where(m, v_new, big).min(axis=1)
+    rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
+    rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+    rows[:, V_MAX] = np.where(m, v_new, -big).max(axis=1)
     _reduce_rows_numpy(stats)
 
 
@@ -406,13 +437,13 @@ def _row_conservative(
         du_sum += du
         du_vol += du * ext_x[i]
         check += u_new * m + v_new
-    stats[j, 0] = _maximum(s_rate, nx)
-    stats[j, 1], stats[j, 2] = _extremes(s_du, mask[j], s_du)
-    stats[j, 3] = du_sum
-    stats[j, 4], stats[j, 7] = _extremes(v_out[j], mask[j], s_rate)
+    stats[j, OUTFLOW_MAX] = _maximum(s_rate, nx)
+    stats[j, DU_MIN], stats[j, DU_MAX] = _extremes(s_du, mask[j], s_du)
+    stats[j, DU_SUM] = du_sum
+    stats[j, V_MIN], stats[j, V_MAX] = _extremes(v_out[j], mask[j], s_rate)
     # A NaN or an infinity anywhere in the row makes the sum non-finite.
-    stats[j, 5] = 0.0 if np.isfinite(check) else 1.0
-    stats[j, 6] = du_vol / iey
+    stats[j, NOT_FINITE] = 0.0 if np.isfinite(check) else 1.0
+    stats[j, DU_VOLUME] = du_vol / iey
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -500,24 +531,23 @@ def _row_node(
         v_max = max(v_max, v_new)
         if not (np.isfinite(v_new) and np.isfinite(u_new)):
             bad = 1.0
-    stats[j, 0] = rate_max
-    stats[j, 1] = du_min
-    stats[j, 2] = du_max
-    stats[j, 3] = du_sum
-    stats[j, 4] = v_min
-    stats[j, 5] = bad
-    stats[j, 6] = du_vol / iey
-    stats[j, 7] = v_max
+    stats[j, OUTFLOW_MAX] = rate_max
+    stats[j, DU_MIN] = du_min
+    stats[j, DU_MAX] = du_max
+    stats[j, DU_SUM] = du_sum
+    stats[j, V_MIN] = v_min
+    stats[j, NOT_FINITE] = bad
+    stats[j, DU_VOLUME] = du_vol / iey
+    stats[j, V_MAX] = v_max
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _rows(
-    start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope,
-    u_out, v_out, stats,
-):  # fmt: skip
+def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
     nx = u.shape[1]
-    maxabs = slope == 1
-    if transport == 0:
+    inv_hx, inv_hy = params[INV_HX], params[INV_HY]
+    alpha, beta, gamma, dt = params[ALPHA], params[BETA], params[GAMMA], params[DT]
+    maxabs = params[SLOPE] == 1
+    if params[TRANSPORT] == 0:
         ext_x = 1.0 / inv_ext_x
         s_rate, s_du = np.empty(nx), np.empty(nx)
         for j in range(start, stop):
@@ -534,25 +564,16 @@ def _rows(
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _step_parallel(
-    u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
-):
+def _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
     ny = u.shape[0]
     chunks = min(ny, CHUNKS)
     for c in numba.prange(chunks):
-        _rows(
-            c * ny // chunks, (c + 1) * ny // chunks, u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy,
-            alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats,
-        )  # fmt: skip
+        start, stop = c * ny // chunks, (c + 1) * ny // chunks
+        _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
     _reduce_rows(stats)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _step_serial(
-    u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope, u_out, v_out, stats
-):
-    _rows(
-        0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope,
-        u_out, v_out, stats,
-    )  # fmt: skip
+def _step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+    _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
     _reduce_rows(stats)

@@ -1,0 +1,58 @@
+"""The state of a running evolution: everything needed to continue it exactly."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["State"]
+
+
+@dataclass
+class State:
+    """Everything the loop needs to continue a run exactly.
+
+    Attributes
+    ----------
+    u, v : ndarray
+        The layers, in the stepper's layout ((Ny, Nx) on a grid).
+    t : float
+    steps : int
+    poured : float
+        Mass poured so far, Σ Δt Σ |cell| f.
+    rate : float
+        Stability rate of the last step's starting state (sets the next Δt).
+    spread, growth : float
+        Similarity criterion and growth rate Σ |cell| δu / (Δt |Ω_h|) at the last step.
+    converged : bool
+    snapshot_t : list of float
+    snapshot_u, snapshot_v : list of ndarray, each (n,)
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    t: float = 0.0
+    steps: int = 0
+    poured: float = 0.0
+    rate: float = np.nan
+    spread: float = np.inf
+    growth: float = 0.0
+    converged: bool = False
+    snapshot_t: list = field(default_factory=list)
+    snapshot_u: list = field(default_factory=list)
+    snapshot_v: list = field(default_factory=list)
+
+    def copy(self):
+        return State(
+            self.u.copy(),
+            self.v.copy(),
+            self.t,
+            self.steps,
+            self.poured,
+            self.rate,
+            self.spread,
+            self.growth,
+            self.converged,
+            list(self.snapshot_t),
+            list(self.snapshot_u),
+            list(self.snapshot_v),
+        )

@@ -1,0 +1,190 @@
+"""Steppers: one step of a discretised evolution, with named statistics.
+
+A stepper is the part of the evolution that a discretisation provides: the layers'
+storage, the source as a rate per control volume, one step of the scheme, and the
+stability rate that sets the next Δt. The loop (:mod:`siloheap.solvers.evolution`)
+knows nothing else of the discretisation. :class:`GridStepper` is the masked
+Cartesian grid with the kernels of :mod:`siloheap.solvers.kernels`.
+
+References
+----------
+docs/method.md §5.
+"""
+
+import math
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from ..discretisations.grid import Grid
+from ..errors import CaseError
+from .options import SLOPES, TRANSPORTS
+
+__all__ = ["Stepper", "GridStepper", "GridSources"]
+
+
+class Stepper(ABC):
+    """One step of a discretised evolution.
+
+    Attributes
+    ----------
+    shape : tuple
+        Shape of the layer arrays u and v.
+    area : float
+        Measure of the discrete silo (the sum of the control volumes).
+    points : ndarray, shape (n, d)
+        The active nodes, in the order of :meth:`to_nodes`.
+    first_rate : float
+        The rate that sets the first step from the empty silo, which has none.
+    static : bool
+        True when the source does not change with time.
+    """
+
+    shape: tuple
+    area: float
+    points: np.ndarray
+    first_rate: float
+    static: bool
+
+    def initial_state(self):
+        """The empty silo: u = v = 0, two arrays of :attr:`shape`."""
+        return np.zeros(self.shape), np.zeros(self.shape)
+
+    @abstractmethod
+    def step(self, u, v, t, dt, u_out, v_out):
+        """Advance (u, v) at time t by dt into (u_out, v_out).
+
+        Returns
+        -------
+        stats : siloheap.solvers.kernels.StepStats
+        mass_rate : float
+            Σ |cell| f at time t: the mass poured per unit time during the step.
+        """
+
+    @abstractmethod
+    def stability_rate(self, stats):
+        """The rate whose inverse bounds Δt, from a step's statistics."""
+
+    @abstractmethod
+    def mass(self, u, v):
+        """Σ |cell| (u + v): the mass the scheme conserves."""
+
+    @abstractmethod
+    def to_nodes(self, field):
+        """Values of a layer array at the active nodes, shape (n,)."""
+
+    @property
+    @abstractmethod
+    def n_active(self):
+        """Number of active nodes."""
+
+    def mass_rate(self, t):
+        """Σ |cell| f at time t."""
+        raise NotImplementedError
+
+
+class GridSources:
+    """The source as the grid kernel sees it: a rate (mass/volume/time) per node.
+
+    Time-independent terms are integrated once; moving or time-dependent terms are
+    re-integrated on their own block of cells at every step.
+    """
+
+    def __init__(self, grid, source):
+        self.grid = grid
+        self.volume = grid.volume
+        self.dynamic = [term for term in source if term.time_dependent]
+        static = [term for term in source if not term.time_dependent]
+        self.static_masses = source.cell_masses(grid.bounds, 0.0, terms=static) * grid.mask
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.static_rate = np.where(grid.mask, self.static_masses / np.where(grid.mask, self.volume, 1.0), 0.0)
+        self.rate = self.static_rate.copy()
+        self.static_total = float(self.static_masses.sum())
+        self._blocks = []
+
+    def at(self, t):
+        """Rate array (Ny, Nx) and total mass rate Σ |cell| f at time t."""
+        if not self.dynamic:
+            return self.rate, self.static_total
+        for block in self._blocks:
+            self.rate[block] = self.static_rate[block]
+        self._blocks = []
+        total = self.static_total
+        for term in self.dynamic:
+            block, masses = term.cell_masses(self.grid.bounds, t)
+            masses = masses * self.grid.mask[block]
+            vol = self.volume[block]
+            self.rate[block] += np.divide(masses, vol, out=np.zeros_like(masses), where=vol > 0)
+            total += float(masses.sum())
+            self._blocks.append(block)
+        return self.rate, total
+
+
+class GridStepper(Stepper):
+    """The upwind scheme on the masked Cartesian grid of a case (docs/method.md §5).
+
+    Parameters
+    ----------
+    case : siloheap.problem.case.Case
+    options : siloheap.solvers.options.EvolutionOptions
+    """
+
+    def __init__(self, case, options):
+        from . import kernels
+
+        self.grid = g = Grid(case.silo, case.h)
+        self.material = mat = case.material
+        self.sources = GridSources(g, case.source)
+        if self.sources.static_total <= 0 and not self.sources.dynamic:
+            raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
+        self._kernels = kernels
+        self.kernel = kernels.numba_step(g.shape) if options.backend == "numba" else kernels.step_numpy
+        self.shape = g.shape
+        self.area = g.area
+        self.points = g.points
+        self.static = not self.sources.dynamic
+        self._mask = g.mask.astype(np.uint8)
+        self._inv_ext = [1.0 / e for e in g.extents]
+        self._inv_h = 1.0 / g.h
+        self._params = kernels.step_parameters(
+            self._inv_h, self._inv_h, mat.alpha, mat.beta, mat.gamma, 0.0,
+            TRANSPORTS.index(options.scheme), SLOPES.index(options.slope),
+        )  # fmt: skip
+        self._stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
+        # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
+        self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
+
+    @property
+    def n_active(self):
+        return self.grid.n_active
+
+    def step(self, u, v, t, dt, u_out, v_out):
+        f, mass_rate = self.sources.at(t)
+        self._params[self._kernels.DT] = dt
+        self.kernel(u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats)
+        return self._kernels.StepStats(*self._stats[-1].tolist()), mass_rate
+
+    def stability_rate(self, stats):
+        mat, g = self.material, self.grid
+        return self._kernels.stability_rate(
+            stats.outflow_max, stats.v_max, self._inv_h, self._inv_h, g.dim, mat.alpha, mat.beta, mat.gamma
+        )
+
+    def mass_rate(self, t):
+        return self.sources.at(t)[1]
+
+    def mass(self, u, v):
+        return float((self.grid.volume * (u + v)).sum())
+
+    def to_nodes(self, field):
+        return self.grid.to_nodes(field)
+
+    def layout(self):
+        """The arrays an evolution result needs to put node values back on the grid."""
+        g = self.grid
+        return {
+            "grid_shape": np.array(g.shape),
+            "grid_index": g.index,
+            "axis_x": g.axes[0],
+            "axis_y": g.axes[1] if g.dim == 2 else np.zeros(1),
+        }
