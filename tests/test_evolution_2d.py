@@ -1,4 +1,4 @@
-"""The evolution on 2D silos (SPEC §5): against the finite elements and the radial exact solution,
+"""The evolution on 2D silos (docs/method.md §5): against the finite elements and the radial exact solution,
 mass balance and positivity on every shape, moving inlets, restart."""
 
 import numpy as np

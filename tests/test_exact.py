@@ -1,4 +1,4 @@
-"""Exact similarity solutions (SPEC §3): the general formulas against closed forms and quadrature."""
+"""Exact similarity solutions (docs/method.md §3): the general formulas against closed forms and quadrature."""
 
 import numpy as np
 import pytest
@@ -37,7 +37,7 @@ def test_paper_formula_for_example1_holds_only_when_beta_equals_gamma():
 
 
 def _quadrature_solution(f, length, material, x):
-    """U and V by scipy quadrature of the SPEC §3 definitions, independently of the package."""
+    """U and V by scipy quadrature of the docs/method.md §3 definitions, independently of the package."""
     a, b, g = material.alpha, material.beta, material.gamma
     F = lambda s: integrate.quad(f, 0, s, limit=200, points=[0.3, 0.4, 0.7, 0.8], epsabs=1e-14)[0]  # noqa: E731
     FL = F(length)

@@ -1,4 +1,4 @@
-"""Finite-element similarity solutions (SPEC §4) in 1D: orders, exactness at midpoints, assembly."""
+"""Finite-element similarity solutions (docs/method.md §4) in 1D: orders, exactness at midpoints, assembly."""
 
 import numpy as np
 import pytest
@@ -54,7 +54,7 @@ def test_u_order_two_and_v_exact_at_midpoints():
 
 
 def test_1d_u_is_the_cumulative_sum_of_the_slopes():
-    """SPEC §4.4: in 1D, u_h(x_i) = Σ_{k ≤ i} h z_k with z = w_h / v_h (no off-by-one element)."""
+    """docs/method.md §4, step 4: in 1D, u_h(x_i) = Σ_{k ≤ i} h z_k with z = w_h / v_h (no off-by-one element)."""
     case = _case(0.01, material=sh.Material(0.9, 1.4, 0.6))
     fe = sh.similarity(case, "fe")
     space = P1Space(fe.points, fe.cells)

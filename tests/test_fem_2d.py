@@ -1,4 +1,4 @@
-"""Finite-element similarity solutions on 2D silos (SPEC §4) against the radial exact solutions of SPEC §3."""
+"""Finite-element similarity solutions on 2D silos (docs/method.md §4) against the radial exact solutions of docs/method.md §3."""
 
 import numpy as np
 import pytest

@@ -10,8 +10,8 @@ from siloheap.solvers.trackers import ProgressBar
 
 
 def test_import_is_light():
-    """import siloheap loads neither matplotlib nor meshio nor the finite-element stack."""
-    heavy = ("matplotlib", "meshio", "skfem", "pyamg", "triangle")
+    """import siloheap loads neither numba, matplotlib, meshio nor the finite-element stack."""
+    heavy = ("numba", "matplotlib", "meshio", "skfem", "pyamg", "triangle")
     code = f"import sys, siloheap; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

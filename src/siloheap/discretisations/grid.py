@@ -6,7 +6,7 @@ when it lies in the closed silo. For a silo whose walls lie on grid lines
 nodes; for any other silo the walls are not on nodes anyway, and the grid is the
 smallest one of spacing h that covers the box, centred on it. Each active node owns a control volume, its dual
 cell ``[x_i − h/2, x_i + h/2] × [y_j − h/2, y_j + h/2]`` clipped to the bounding box:
-half a cell on a wall of the box, a quarter in a corner (SPEC §5). For a silo that
+half a cell on a wall of the box, a quarter in a corner (docs/method.md §5). For a silo that
 is not a rectangle the control volumes of the active nodes form a staircase; the
 faces between an active and an inactive node are walls (no flux). The discrete silo
 is the union of the control volumes, and mass, poured mass and c are all measured

@@ -4,7 +4,7 @@
 * a silo whose walls lie on grid lines (rectangle, L-shape): the Courant
   triangulation of the grid cells inside it — every grid square cut by its
   south-west to north-east diagonal — on the same nodes, in the same order, as the
-  finite-difference grid (SPEC §6);
+  finite-difference grid (docs/method.md §6);
 * any other silo (disk, ellipse, annulus, polygon): a quality Delaunay mesh by
   Shewchuk's Triangle with wall vertices at most h apart and a mean edge of about h.
   A curved wall becomes the inscribed polygon Ω_h.

@@ -1,6 +1,6 @@
 """Comparisons: exact vs finite elements vs the stopped evolution, and the paper's table.
 
-Conventions (SPEC §3–§4): every U is normalised to min 0 over the nodes before it
+Conventions (docs/method.md §3–§4): every U is normalised to min 0 over the nodes before it
 is compared. Against an exact solution, the finite-element V (P0) is compared at
 the element midpoints (centroids), where the 1D construction is exact, and the
 finite-difference v^d at the grid nodes. Between the two methods, the nodal

@@ -1,4 +1,4 @@
-"""The paper's experiments (SPEC §6), each a function that computes and saves its figure.
+"""The paper's experiments (docs/method.md §6), each a function that computes and saves its figure.
 
 ``make_paper(out)`` runs them all (the ``siloheap paper`` command); ``quick=True``
 uses coarse grids, for tests. α = β = γ = 1 throughout, as in the paper.

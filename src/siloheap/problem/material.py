@@ -27,7 +27,7 @@ class Material(schema.Table):
 
     References
     ----------
-    Finzi Vita, MASCOT 2015, §1; SPEC §1.
+    Finzi Vita, MASCOT 2015, §1; docs/method.md §1.
     """
 
     alpha: float = 1.0

@@ -12,7 +12,7 @@ method needs:
 
 References
 ----------
-SPEC §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f).
+docs/method.md §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f).
 """
 
 from dataclasses import dataclass, field
@@ -29,7 +29,7 @@ __all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KIND
 #: an element (exact for polynomials of degree 2·n − 1).
 FUNCTION_GAUSS_POINTS = 4
 #: Levels of subdivision of the elements cut by the edge of a ball or a box when the
-#: load vector is integrated (SPEC §4: the quadrature error must sit well below the
+#: load vector is integrated (docs/method.md §4: the quadrature error must sit well below the
 #: mesh error; it falls like 4^-levels relative to h²).
 CLIP_LEVELS = 4
 
@@ -302,7 +302,7 @@ class Point(_Term, kind="point"):
         return block, masses
 
     def load(self, mesh, silo):
-        # SPEC §4.5: a Dirac enters the load vector as the basis functions at the point.
+        # docs/method.md §4, step 5: a Dirac enters the load vector as the basis functions at the point.
         # A point on a curved wall (or just inside it) may lie outside the inscribed
         # polygon Ω_h: its mass goes to the nearest cell, at the barycentric
         # coordinates clipped to that cell (so it stays on the cell's wall edge).

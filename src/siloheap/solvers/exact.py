@@ -1,4 +1,4 @@
-r"""Exact similarity solutions (SPEC §2–§3).
+r"""Exact similarity solutions (docs/method.md §2–§3).
 
 All of them come from the flux w = V∇U = ∇ψ of the Neumann problem
 −Δψ = (f − c)/β, with c the mean of f, through
@@ -22,7 +22,7 @@ are also given in closed form; the tests compare them with the general formulas.
 
 References
 ----------
-Finzi Vita, MASCOT 2015, §2 (Examples 1 and 2); SPEC §3.
+Finzi Vita, MASCOT 2015, §2 (Examples 1 and 2); docs/method.md §3.
 """
 
 import numpy as np

@@ -1,4 +1,4 @@
-r"""The finite-element characterisation of the similarity solution (SPEC §4).
+r"""The finite-element characterisation of the similarity solution (docs/method.md §4).
 
 On a mesh of Ω_h with P1 space V_h and P0 space W_h:
 
@@ -19,7 +19,7 @@ multigrid (pyamg), whose cost grows about linearly with the number of nodes.
 
 References
 ----------
-Finzi Vita, MASCOT 2015, §3; SPEC §4.
+Finzi Vita, MASCOT 2015, §3; docs/method.md §4.
 """
 
 import time

@@ -14,7 +14,7 @@ the heap is flat (walls, valleys, the staircase corners of a masked grid) unless
 whose only damping is the exchange itself (measured: runs never stopped at
 h = 0.001 in 1D, or at h = 0.0125 on a disk, with Δt at 0.1 h).
 
-Transport, per direction (SPEC §5):
+Transport, per direction (docs/method.md §5):
 
 * ``conservative`` (default): with the face slope :math:`s = (u_{i+1} - u_i)/h`
   and the upwind value :math:`v_{up} = v_{i+1}` if :math:`s > 0`, else :math:`v_i`,
@@ -44,7 +44,7 @@ Both take arrays and scalars only, and write into ``u_out``, ``v_out`` and ``sta
 
 References
 ----------
-Finzi Vita, MASCOT 2015, §4; SPEC §5.
+Finzi Vita, MASCOT 2015, §4; docs/method.md §5.
 """
 
 import math

@@ -1,7 +1,7 @@
 """Similarity solutions of a case, by the exact formulas or by finite elements.
 
 A similarity solution u = U(x) + c t, v = V(x) keeps the heap's shape while it rises
-at the mean pouring intensity c (SPEC §2). :func:`similarity` dispatches to the exact
+at the mean pouring intensity c (docs/method.md §2). :func:`similarity` dispatches to the exact
 formulas of :mod:`siloheap.exact` or to the finite elements of :mod:`siloheap.fem`.
 """
 
