@@ -22,15 +22,49 @@ import numpy as np
 __all__ = ["SimilarityResult", "EvolutionResult", "load_result", "write_atomic"]
 
 
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _temporary_prefix(path):
+    return f".{path.name}.siloheap-"
+
+
+def _remove_stale_temporaries(path):
+    """Remove the temporary files of writes to ``path`` whose process no longer runs.
+
+    A write killed outright (kill -9) cannot clean up; its temporary file carries the
+    writer's process id, and the next write to the same file removes it.
+    """
+    prefix = _temporary_prefix(path)
+    for stale in path.parent.glob(prefix + "*"):
+        pid = stale.name[len(prefix) :].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            stale.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
 def write_atomic(path, save):
-    """Write a file through ``save(tmp_path)`` and move it into place atomically."""
+    """Write a file through ``save(tmp_path)`` and move it into place atomically.
+
+    The temporary file sits beside the target (so the move is atomic) and is removed
+    on every failure; its permissions follow the umask, like any new file.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(
-        dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=path.suffix
-    )
+    parent = path.parent if str(path.parent) else Path(".")
+    _remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f"{_temporary_prefix(path)}{os.getpid()}.", suffix=path.suffix)
     os.close(fd)
     try:
         save(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -156,6 +190,9 @@ class EvolutionResult(_Result):
         True when the similarity criterion stopped the run.
     spread : float
         (max δu − min δu) / mean δu at the last step.
+    v_residual : float
+        max |v^{n+1} − v^n| / (Δt c) at the last step where the growth was uniform (inf
+        if it never was): how far the rolling layer is from stationary.
     growth : float
         Growth rate of the standing layer, Σ |cell| δu / (Δt |Ω_h|), at the last step:
         it tends to c as the rolling layer settles.
@@ -181,6 +218,7 @@ class EvolutionResult(_Result):
     poured: float
     converged: bool
     spread: float
+    v_residual: float
     growth: float
     c: float
     grid_shape: np.ndarray
@@ -205,7 +243,7 @@ class EvolutionResult(_Result):
         return out.reshape(tuple(self.grid_shape))
 
     def _vtu_mesh(self):
-        raise ValueError("--out: an evolution result is saved as .npz")
+        raise ValueError("an evolution result is saved as .npz")
 
 
 def load_result(path):

@@ -39,10 +39,12 @@ from .control import TimeStepController
 from .options import SAFETY, EvolutionOptions
 from .state import State
 from .stepper import GridStepper
-from .trackers import SimilarityStop, Snapshots
+from .trackers import OscillationWatch, SimilarityStop, Snapshots
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "SAFETY", "NEGATIVE_RTOL"]
 
+#: The stop reasons of a run that did not settle into a similarity state.
+UNSETTLED = ("unstable",)
 #: A new v below −NEGATIVE_RTOL · max v is a failure, not round-off.
 NEGATIVE_RTOL = 1e-12
 
@@ -62,6 +64,8 @@ class Evolution:
         self.options = case.evolution if options is None else options
         self.material = case.material
         self.stepper = GridStepper(case, self.options)
+        self.watch = None
+        self.previous = None
 
     @property
     def grid(self):
@@ -77,8 +81,16 @@ class Evolution:
         return self.stepper.mass(state.u, state.v)
 
     def stop_rules(self):
-        """The trackers that decide convergence: the similarity criterion for a static source."""
-        return [SimilarityStop(self.options.tol)] if self.stepper.static else []
+        """The trackers that decide how a run with a static source ends.
+
+        The similarity criterion, and the watch that ends an unstable or stalled run
+        (docs/method.md §5.5). A source that changes with time has no similarity state:
+        its runs end at their limits.
+        """
+        if not self.stepper.static:
+            return []
+        self.watch = OscillationWatch()
+        return [SimilarityStop(self.options.tol), self.watch]
 
     def resume(self, path):
         """The state saved in a checkpoint, after checking that it belongs to this run.
@@ -144,6 +156,9 @@ class Evolution:
                 dt, landing, target, stats, rate_now, poured = self._advance(state, control, u_new, v_new)
                 state.u, u_new = u_new, state.u
                 state.v, v_new = v_new, state.v
+                # The buffers now hold the state before the step, until the next one.
+                self.previous = (u_new, v_new)
+                state.dt = dt
                 state.t = target if landing else state.t + dt
                 state.steps += 1
                 state.poured = poured
@@ -224,9 +239,11 @@ class Evolution:
             growth=float(state.growth),
             c=stepper.mass_rate(state.t) / stepper.area,
             **stepper.layout(),
+            v_residual=float(state.v_residual),
             meta={
                 "method": "fd",
                 "stop": reason,
+                "instability": self.watch.measured if self.watch is not None and reason in UNSETTLED else None,
                 "case": self.case.to_dict(),
                 "options": self.options.to_dict(),
                 "area": stepper.area,

@@ -23,6 +23,14 @@ class State:
         Stability rate of the last step's starting state (sets the next Δt).
     spread, growth : float
         Similarity criterion and growth rate Σ |cell| δu / (Δt |Ω_h|) at the last step.
+    dt : float
+        The last step's Δt.
+    v_residual : float
+        max |v^{n+1} − v^n| / (Δt c) at the last step where the growth was uniform
+        (the rolling layer's stationarity, scale-free); inf before.
+    similar_since : float
+        Time since which both similarity criteria have held without a break (NaN when
+        they do not hold now).
     converged : bool
     snapshot_t : list of float
     snapshot_u, snapshot_v : list of ndarray, each (n,)
@@ -36,6 +44,9 @@ class State:
     rate: float = np.nan
     spread: float = np.inf
     growth: float = 0.0
+    dt: float = np.nan
+    v_residual: float = np.inf
+    similar_since: float = np.nan
     converged: bool = False
     snapshot_t: list = field(default_factory=list)
     snapshot_u: list = field(default_factory=list)
@@ -51,6 +62,9 @@ class State:
             self.rate,
             self.spread,
             self.growth,
+            self.dt,
+            self.v_residual,
+            self.similar_since,
             self.converged,
             list(self.snapshot_t),
             list(self.snapshot_u),

@@ -56,23 +56,142 @@ class Tracker:
         """Called once at the end (``reason`` None when the run failed)."""
 
 
+def relaxation_time(material, c, length):
+    """The time scale of the approach to similarity: the shorter of exchange and transport.
+
+    The exchange relaxes v towards c/(γα) at the rate γα; rolling grains cross a heap of
+    slope α and size L, carried by V ≈ c/(γα), at the rate βαV/L = βc/(γL). The
+    stop rules measure their holding and watching windows in this unit, so that they
+    scale with the pouring rate (docs/method.md §5.5).
+
+    Parameters
+    ----------
+    material : siloheap.problem.material.Material
+    c : float
+        Mean pouring intensity.
+    length : float
+        Size of the silo (its diameter).
+    """
+    return min(1.0 / (material.gamma * material.alpha), material.gamma * length / (material.beta * c))
+
+
+#: Both similarity criteria must hold without a break for this many relaxation times.
+HOLD_TIMES = 1.0
+
+
 class SimilarityStop(Tracker):
-    """Stop when the growth δu is nearly uniform: (max δu − min δu)/mean δu < tol.
+    """Stop at similarity: uniform growth AND a stationary rolling layer, held over a relaxation time.
+
+    The growth is uniform when (max δu − min δu)/mean δu < tol; the rolling layer is
+    stationary when max |v^{n+1} − v^n| / (Δt c) < tol (a rate of v relative to the
+    rise rate c: scale-free, as the similarity solution is). Both must hold without a
+    break for ``HOLD_TIMES`` relaxation times (:func:`relaxation_time`): a transient
+    that meets them for a moment — a uniform rain after its first step, a strong source
+    between two swings of an unstable mode — does not stop the run.
 
     References
     ----------
     docs/method.md §5.5.
     """
 
-    def __init__(self, tol):
+    def __init__(self, tol, hold=HOLD_TIMES):
         self.tol = tol
+        self.hold = hold
 
     def initialize(self, evolution, state):
+        stepper = evolution.stepper
+        self.c = stepper.mass_rate(state.t) / stepper.area
+        lower, upper = evolution.case.silo.bounds()
+        self.hold_time = self.hold * relaxation_time(evolution.material, self.c, float(np.max(upper - lower)))
         return "similarity" if state.converged else None
 
     def handle(self, evolution, state):
-        state.converged = bool(state.spread < self.tol)
+        if state.spread < self.tol:
+            _, v_before = evolution.previous
+            state.v_residual = float(np.abs(state.v - v_before).max()) / (state.dt * self.c)
+        if state.spread < self.tol and state.v_residual < self.tol:
+            if not state.similar_since <= state.t:
+                state.similar_since = state.t
+        else:
+            state.similar_since = np.nan
+        state.converged = bool(state.t - state.similar_since >= self.hold_time)
         return "similarity" if state.converged else None
+
+
+#: The oscillation watch compares the spread's maxima over windows of this many
+#: relaxation times ...
+WATCH_WINDOW_TIMES = 5.0
+#: ... and ends the run when that many windows in a row did not decrease.
+WATCH_WINDOWS = 3
+
+
+class OscillationWatch(Tracker):
+    """End a run whose similarity spread stops decreasing: a run that does not settle.
+
+    The watch starts once every node grows (the spread first falls below 1, when the
+    heap has reached every wall). It then takes the largest spread in successive
+    windows of ``WATCH_WINDOW_TIMES`` relaxation times; when ``WATCH_WINDOWS`` windows
+    in a row are no smaller than the one before, the run ends with reason
+    ``"unstable"``: a sustained oscillation, growing or saturated. Whether the model's
+    similarity state is unstable there or the discretisation keeps the oscillation
+    going is what ``siloheap stability`` tells (docs/stability.md). The fitted growth
+    rate of the spread's maxima and the period are kept in :attr:`measured` (the period
+    is twice the mean spacing of the spread's peaks: an oscillating mode p(x) cos ωt
+    has a spread ∝ |cos ωt|).
+
+    References
+    ----------
+    docs/stability.md.
+    """
+
+    def __init__(self, window=WATCH_WINDOW_TIMES, windows=WATCH_WINDOWS):
+        self.window_times = window
+        self.windows = windows
+        self.measured = None
+
+    def initialize(self, evolution, state):
+        stepper = evolution.stepper
+        c = stepper.mass_rate(state.t) / stepper.area
+        lower, upper = evolution.case.silo.bounds()
+        self.tau = relaxation_time(evolution.material, c, float(np.max(upper - lower)))
+        self.window = self.window_times * self.tau
+        self.start = None
+        self.maxima = []  # (window centre, largest spread in it)
+        self.current = -np.inf
+        self.samples = []  # (t, spread) over the windows kept
+
+    def handle(self, evolution, state):
+        spread = state.spread
+        if self.start is None:
+            if not spread < 1.0:
+                return None
+            self.start = state.t
+        k = int((state.t - self.start) // self.window)
+        while len(self.maxima) < k:
+            self.maxima.append((self.start + (len(self.maxima) + 0.5) * self.window, self.current))
+            self.current = -np.inf
+        self.current = max(self.current, spread)
+        self.samples.append((state.t, spread))
+        keep = self.start + (k - self.windows) * self.window
+        while self.samples and self.samples[0][0] < keep:
+            self.samples.pop(0)
+        if len(self.maxima) <= self.windows:
+            return None
+        last = [m for _, m in self.maxima[-(self.windows + 1):]]
+        if not all(b >= a for a, b in zip(last[:-1], last[1:])):
+            return None
+        times = np.array([t for t, _ in self.maxima[-(self.windows + 1):]])
+        growth = float(np.polyfit(times, np.log(np.maximum(last, 1e-300)), 1)[0])
+        self.measured = {"growth": growth, "period": self._period(), "relaxation_time": self.tau}
+        return "unstable"
+
+    def _period(self):
+        t = np.array([s[0] for s in self.samples])
+        s = np.array([s[1] for s in self.samples])
+        if len(s) < 3:
+            return None
+        peaks = t[1:-1][(s[1:-1] > s[:-2]) & (s[1:-1] >= s[2:])]
+        return float(2.0 * np.diff(peaks).mean()) if len(peaks) > 1 else None
 
 
 class Snapshots(Tracker):
@@ -150,6 +269,9 @@ def save_checkpoint(path, evolution, state):
         "rate": state.rate,
         "spread": state.spread,
         "growth": state.growth,
+        "dt": state.dt,
+        "v_residual": state.v_residual,
+        "similar_since": state.similar_since,
         "converged": state.converged,
         "case": evolution.case.to_dict(),
         "options": evolution.options.to_dict(),
@@ -222,6 +344,9 @@ def load_checkpoint(path):
         rate=float(meta["rate"]),
         spread=float(meta["spread"]),
         growth=float(meta["growth"]),
+        dt=float(meta.get("dt", np.nan)),
+        v_residual=float(meta.get("v_residual", np.inf)),
+        similar_since=float(meta.get("similar_since", np.nan)),
         converged=meta["converged"],
         snapshot_t=list(arrays["snapshot_t"]),
         snapshot_u=list(arrays["snapshot_u"]),
