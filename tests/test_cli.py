@@ -114,12 +114,9 @@ def test_resume_refuses_another_case(write_case, tmp_path, capsys):
 
 
 def test_usage_errors_exit_2(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["evolve"])
-    assert info.value.code == 2
-    with pytest.raises(SystemExit) as info:
-        main(["evolve", "case.toml", "--tol", "-1"])
-    assert info.value.code == 2
+    assert main(["evolve"]) == 2
+    assert main(["evolve", "case.toml", "--tol", "-1"]) == 2
+    assert "--tol" in capsys.readouterr().err
 
 
 DISK_CASE = """

@@ -21,6 +21,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
+from . import memory
 
 __all__ = ["Grid"]
 
@@ -65,6 +66,7 @@ class Grid:
         self.h = schema.number(h, "grid.h")
         self.dim = silo.dim
         lower, upper = silo.bounds()
+        memory.check(float(np.prod((upper - lower) / self.h + 1)), memory.GRID_BYTES_PER_NODE, "the grid")
         self.axes, self.bounds = [], []
         for k in range(self.dim):
             extent = upper[k] - lower[k]

@@ -202,6 +202,11 @@ def mesh_silo(silo, h, grid=None):
     from .. import schema
 
     h = schema.number(h, "grid.h")
+    from . import memory
+
+    # A mesh of mean edge h has about 2|Ω|/(√3 h²) nodes in 2D (|Ω|/h in 1D).
+    nodes = silo.area / h if silo.dim == 1 else 2 * silo.area / (np.sqrt(3) * h * h)
+    memory.check(nodes, memory.MESH_BYTES_PER_NODE, "the mesh")
     if silo.dim == 1 or silo.grid_aligned:
         if grid is None:
             from .grid import Grid

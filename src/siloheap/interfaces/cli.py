@@ -1,7 +1,10 @@
 """The ``siloheap`` command: parse, build the case, call the library, print or save.
 
-Exit codes: 0 on success, 2 on bad input (one line on standard error naming the
-key and the reason), 1 when a run fails numerically (its last good state is kept).
+Exit codes: 0 on success, 1 when a run fails numerically (its last good state is
+kept), 2 on bad input (one line on standard error naming the key and the reason),
+3 when a file cannot be written, 4 when an evolution does not settle into a
+similarity state (a sustained oscillation: see ``siloheap stability``), 130 when
+interrupted.
 """
 
 import argparse
@@ -15,6 +18,11 @@ from ..errors import CaseError, EvolutionError
 
 __all__ = ["main"]
 
+#: Exit statuses (documented in the README).
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_IO, EXIT_UNSTABLE = 0, 1, 2, 3, 4
+EXIT_INTERNAL, EXIT_INTERRUPTED = 70, 130
+#: Seconds between checkpoints when --checkpoint-every is not given.
+DEFAULT_CHECKPOINT_EVERY = 60.0
 OUT_SUFFIXES = {"similarity": (".npz", ".vtu"), "evolve": (".npz",)}
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
@@ -36,9 +44,12 @@ def _positive_float(text):
 
 def _times(text):
     try:
-        return [float(t) for t in text.split(",") if t.strip()]
+        values = [float(t) for t in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be comma-separated times (got {text!r})") from None
+        raise argparse.ArgumentTypeError(f"must be comma-separated numbers (got {text!r})") from None
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"must be comma-separated positive numbers (got {text!r})")
+    return values
 
 
 def build_parser():
@@ -49,6 +60,7 @@ def build_parser():
     p = sub.add_parser("check", help="validate a case file and describe it")
     p.add_argument("case", help="TOML case file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    _memory_option(p)
 
     p = sub.add_parser("similarity", help="similarity solution (exact or finite elements)")
     p.add_argument("case", help="TOML case file")
@@ -56,7 +68,7 @@ def build_parser():
         "--method", choices=("exact", "fe"), default="fe", help="exact formulas or finite elements (default fe)"
     )
     p.add_argument(
-        "--solver", choices=("auto", "direct", "amg"), default="auto", help="FE linear solver (default auto)"
+        "--solver", choices=("auto", "direct", "amg"), help="FE linear solver (default auto)"
     )
     _outputs(p, "similarity")
 
@@ -73,7 +85,7 @@ def build_parser():
     p.add_argument("--wall-time", type=_positive_float, help="stop after this many seconds")
     p.add_argument("--checkpoint", help="write the full state to this .npz file")
     p.add_argument(
-        "--checkpoint-every", type=_positive_float, default=60.0, help="seconds between checkpoints (default 60)"
+        "--checkpoint-every", type=_positive_float, help="seconds between checkpoints (default 60)"
     )
     p.add_argument("--resume", help="continue from this checkpoint")
     p.add_argument(
@@ -84,6 +96,7 @@ def build_parser():
     p = sub.add_parser("compare", help="exact vs finite elements vs stopped evolution")
     p.add_argument("case", help="TOML case file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    _memory_option(p)
 
     p = sub.add_parser("table1", help="the paper's convergence table (1D)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -101,16 +114,75 @@ def _outputs(p, command):
     p.add_argument("--out", help=f"save the result ({suffixes})")
     p.add_argument("--plot", help="save a figure (.png|.pdf|.svg)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    _memory_option(p)
 
 
-def _check_path(option, path, suffixes):
+def _memory_option(p):
+    p.add_argument(
+        "--no-memory-check", action="store_true", help="build grids and meshes even when they seem not to fit in memory"
+    )
+
+
+def _check_path(option, path, suffixes, avoid=()):
+    """Refuse, before any computation, an output file that could not be written.
+
+    The suffix must be one of ``suffixes``; the directory must exist and take a new file
+    (probed by creating and removing one, which also catches read-only file systems and
+    /proc); the name may not be a directory, nor one of the files in ``avoid`` (the case
+    file, the checkpoint being resumed, another output).
+    """
     if path is None:
         return
     path = Path(path)
-    if path.suffix not in suffixes:
+    if suffixes and path.suffix not in suffixes:
         raise CaseError(option, f"must end in {' or '.join(suffixes)} (got {str(path)!r})")
-    if not path.parent.is_dir():
-        raise CaseError(option, f"the directory {str(path.parent)!r} does not exist")
+    _check_directory(option, path.parent if str(path.parent) else Path("."))
+    if path.is_dir():
+        raise CaseError(option, f"{str(path)!r} is a directory")
+    for other_option, other in avoid:
+        if other is not None and _same_file(path, Path(other)):
+            raise CaseError(option, f"{str(path)!r} is also the {other_option}: it would be overwritten")
+
+
+def _check_directory(option, directory):
+    import tempfile
+
+    if not directory.is_dir():
+        raise CaseError(option, f"the directory {str(directory)!r} does not exist")
+    try:
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".siloheap-probe-"):
+            pass
+    except OSError as exc:
+        raise CaseError(option, f"cannot write in {str(directory)!r}: {exc.strerror or exc}") from None
+
+
+def _same_file(a, b):
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+    except OSError:
+        return False
+
+
+#: The optional dependencies of each output, and the extra that installs them.
+EXTRAS = {"plot": ("matplotlib", "PIL"), "io": ("meshio",)}
+
+
+def _need_extra(option, extra):
+    """Refuse, before computing, an output whose optional dependency is not installed."""
+    import importlib.util
+
+    for module in EXTRAS[extra]:
+        if importlib.util.find_spec(module) is None:
+            raise CaseError(option, f"needs {module}, which is not installed: pip install 'siloheap[{extra}]'")
+
+
+def _check_outputs(args, out_suffixes):
+    """--out and --plot: writable, not the case file nor the resumed checkpoint; extras installed."""
+    avoid = [("case file", args.case), ("--resume checkpoint", getattr(args, "resume", None))]
+    _check_path("--out", args.out, out_suffixes, avoid=avoid)
+    _check_path("--plot", args.plot, PLOT_SUFFIXES, avoid=[*avoid, ("--out", args.out)])
+    if args.plot:
+        _need_extra("--plot", "plot")
 
 
 def _print(summary, as_json, title):
@@ -157,12 +229,16 @@ def cmd_similarity(args):
     from ..problem.case import load_case
     from ..solvers.similarity import similarity
 
-    _check_path("--out", args.out, OUT_SUFFIXES["similarity"])
-    _check_path("--plot", args.plot, PLOT_SUFFIXES)
+    _check_outputs(args, OUT_SUFFIXES["similarity"])
+    if args.solver is not None and args.method == "exact":
+        raise CaseError("--solver", "the exact method solves no linear system: drop --solver")
     case = load_case(args.case)
-    if args.out and args.out.endswith(".vtu") and args.method != "fe":
-        raise CaseError("--out", "a .vtu file needs the finite-element mesh: use --method fe or save .npz")
-    result = similarity(case, args.method, **({"solver": args.solver} if args.method == "fe" else {}))
+    if args.out and args.out.endswith(".vtu"):
+        if args.method == "exact":
+            raise CaseError("--out", "a .vtu file needs the finite-element mesh: use --method fe or save .npz")
+        _need_extra("--out", "io")
+    options = {"solver": args.solver} if args.solver is not None else {}
+    result = similarity(case, args.method, **options)
     if args.out:
         result.save(args.out)
     if args.plot:
@@ -191,9 +267,13 @@ def cmd_evolve(args):
     from ..solvers.evolution import Evolution
     from ..solvers.trackers import Checkpoint, ProgressBar
 
-    _check_path("--out", args.out, OUT_SUFFIXES["evolve"])
-    _check_path("--plot", args.plot, PLOT_SUFFIXES)
-    _check_path("--checkpoint", args.checkpoint, (".npz",))
+    if args.checkpoint_every is not None and args.checkpoint is None:
+        raise CaseError("--checkpoint-every", "needs --checkpoint (the file to write)")
+    _check_outputs(args, OUT_SUFFIXES["evolve"])
+    _check_path(
+        "--checkpoint", args.checkpoint, (".npz",),
+        avoid=[("case file", args.case), ("--out", args.out), ("--plot", args.plot)],
+    )  # fmt: skip
     case = load_case(args.case)
     options = case.evolution.replace(
         scheme=args.scheme,
@@ -209,13 +289,14 @@ def cmd_evolve(args):
     state = evolution.resume(args.resume) if args.resume else None
     trackers = [ProgressBar(args.progress)]
     if args.checkpoint:
-        trackers.append(Checkpoint(args.checkpoint, args.checkpoint_every))
+        every = DEFAULT_CHECKPOINT_EVERY if args.checkpoint_every is None else args.checkpoint_every
+        trackers.append(Checkpoint(args.checkpoint, every))
     try:
         result = evolution.run(state=state, trackers=trackers, wall_time=args.wall_time)
     except EvolutionError as exc:
         kept = f"; last good state saved to {args.checkpoint}" if args.checkpoint else ""
         print(f"siloheap: evolution failed: {exc}{kept}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
     if args.out:
         result.save(args.out)
     if args.plot:
@@ -237,7 +318,21 @@ def cmd_evolve(args):
     }
     if args.out:
         summary["out"] = args.out
+    instability = result.meta.get("instability")
+    if instability:
+        summary["unstable_growth"] = instability["growth"]
+        summary["unstable_period"] = instability["period"]
     _print(summary, args.json, f"evolution of {args.case}")
+    if result.meta["stop"] == "unstable":
+        period = instability["period"]
+        print(
+            f"siloheap: the evolution does not settle: its similarity spread stopped decreasing at "
+            f"t = {result.t:.4g} (growth {instability['growth']:.3g} per unit time"
+            + (f", period {period:.3g}" if period else "")
+            + f"); see `siloheap stability {args.case}`",
+            file=sys.stderr,
+        )
+        return EXIT_UNSTABLE
     return 0
 
 
@@ -272,7 +367,12 @@ def cmd_paper(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CaseError("--out", f"{str(out)!r} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    _need_extra("--out", "plot")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CaseError("--out", f"cannot make the directory {str(out)!r}: {exc.strerror or exc}") from None
+    _check_directory("--out", out)
     for path in make_paper(out, quick=args.quick):
         print(path)
 
@@ -288,13 +388,50 @@ COMMANDS = {
 
 
 def main(argv=None):
-    """Entry point of the ``siloheap`` command; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    """Entry point of the ``siloheap`` command; returns the exit code.
+
+    Every failure is one line on standard error and a distinct status: bad input (2),
+    a file that cannot be written (3), an interruption (130; a configured checkpoint
+    keeps the last state), a closed output pipe (quiet, 0), a numerical failure (1,
+    from the commands), an evolution that does not settle (4). Anything else is an
+    internal error (70); ``SILOHEAP_DEBUG=1`` shows its traceback.
+    """
+    import os
+
     try:
-        return COMMANDS[args.command](args) or 0
+        args = build_parser().parse_args(None if argv is None else [str(a) for a in argv])
+    except SystemExit as exc:  # --help, --version, or a usage error already printed
+        return exc.code
+    if getattr(args, "no_memory_check", False):
+        from ..discretisations.memory import SKIP_VARIABLE
+
+        os.environ[SKIP_VARIABLE] = "1"
+    try:
+        return COMMANDS[args.command](args) or EXIT_OK
     except CaseError as exc:
         print(f"siloheap: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        kept = f"; the last state is in {args.checkpoint}" if getattr(args, "checkpoint", None) else ""
+        print(f"siloheap: interrupted{kept}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader went away (siloheap ... | head): nothing more to say, to nobody.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_OK
+    except OSError as exc:
+        name = f" {exc.filename}" if exc.filename else ""
+        print(f"siloheap: error: cannot write{name}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_IO
+    except MemoryError:
+        print("siloheap: error: out of memory (try a coarser grid.h)", file=sys.stderr)
+        return EXIT_IO
+    except Exception as exc:
+        if os.environ.get("SILOHEAP_DEBUG"):
+            raise
+        print(f"siloheap: internal error: {type(exc).__name__}: {exc} (SILOHEAP_DEBUG=1 shows where)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@
   mesh or on the grid nodes inside the silo.
 """
 
+from pathlib import Path
+
 import numpy as np
 
 __all__ = [
@@ -36,9 +38,14 @@ def figure(*args, **kwargs):
 
 
 def save(fig, path):
-    """Save and close a figure."""
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    _pyplot().close(fig)
+    """Save a figure atomically (a failed write leaves no partial file) and close it."""
+    from ..results import write_atomic
+
+    path = Path(path)
+    try:
+        write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix[1:]))
+    finally:
+        _pyplot().close(fig)
 
 
 def label_profile(ax, xlabel, ylabel, legend=False, **legend_options):
@@ -166,6 +173,10 @@ def animate_evolution(result, path, title="", fps=8):
         ax.set_xlabel("x")
         ax.set_ylabel("y")
 
+    from ..results import write_atomic
+
     animation = FuncAnimation(fig, draw, frames=len(result.snapshot_t))
-    animation.save(path, writer=PillowWriter(fps=fps))
-    _pyplot().close(fig)
+    try:
+        write_atomic(Path(path), lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps)))
+    finally:
+        _pyplot().close(fig)

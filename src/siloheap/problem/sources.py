@@ -28,6 +28,11 @@ __all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KIND
 #: Gauss–Legendre points per axis used to integrate user functions over a cell or
 #: an element (exact for polynomials of degree 2·n − 1).
 FUNCTION_GAUSS_POINTS = 4
+#: The exact 1D solution integrates user functions adaptively: panels are halved until
+#: a panel and its two halves agree to this fraction of the total mass ...
+CUMULATIVE_RTOL = 1e-13
+#: ... or this many times (a jump is then cornered in a panel of 2^-50 its size).
+CUMULATIVE_LEVELS = 50
 #: Levels of subdivision of the elements cut by the edge of a ball or a box when the
 #: load vector is integrated (docs/method.md §4: the quadrature error must sit well below the
 #: mesh error; it falls like 4^-levels relative to h²).
@@ -374,12 +379,40 @@ class Function(_Term):
         return self.points_1d
 
     def cumulative(self, x):
+        """F(x) = ∫_0^x f, adaptively: a jump needs no declared breakpoint.
+
+        Each panel between the points asked for (and the declared breakpoints) is
+        integrated by a Gauss rule and by the same rule on its two halves; where the
+        two differ by more than ``CUMULATIVE_RTOL`` of the total, the panel is split,
+        down to ``CUMULATIVE_LEVELS`` times. A jump inside a panel is cornered by
+        bisection, its error halving at every level.
+        """
         x = np.asarray(x, dtype=float)
         knots = np.unique(np.concatenate([[0.0], x, self.points_1d[self.points_1d > 0]]))
-        nodes, weights = np.polynomial.legendre.leggauss(4 * FUNCTION_GAUSS_POINTS)
+        nodes, weights = np.polynomial.legendre.leggauss(2 * FUNCTION_GAUSS_POINTS)
+
+        def gauss(a, b):
+            q = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * nodes[None, :]
+            return (0.5 * (b - a)[:, None] * weights * self(q.reshape(-1, 1)).reshape(q.shape)).sum(axis=1)
+
+        owner = np.arange(len(knots) - 1)
         a, b = knots[:-1], knots[1:]
-        q = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * nodes[None, :]
-        pieces = (0.5 * (b - a)[:, None] * weights * self(q.reshape(-1, 1)).reshape(q.shape)).sum(axis=1)
+        pieces = np.zeros(len(owner))
+        whole = gauss(a, b)
+        scale = max(float(np.abs(whole).sum()), np.finfo(float).tiny)
+        for _ in range(CUMULATIVE_LEVELS):
+            mid = 0.5 * (a + b)
+            left, right = gauss(a, mid), gauss(mid, b)
+            done = np.abs(left + right - whole) <= CUMULATIVE_RTOL * scale
+            np.add.at(pieces, owner[done], (left + right)[done])
+            keep = ~done
+            if not keep.any():
+                break
+            owner = np.concatenate([owner[keep], owner[keep]])
+            a, b = np.concatenate([a[keep], mid[keep]]), np.concatenate([mid[keep], b[keep]])
+            whole = np.concatenate([left[keep], right[keep]])
+        else:
+            np.add.at(pieces, owner, whole)
         total = np.concatenate([[0.0], np.cumsum(pieces)])
         return total[np.searchsorted(knots, x)]
 

@@ -82,6 +82,8 @@ class EvolutionOptions(schema.Table):
         snaps = tuple(schema.number(s, f"evolution.snapshots[{k}]") for k, s in enumerate(snaps))
         if list(snaps) != sorted(set(snaps)):
             raise CaseError("evolution.snapshots", f"must be increasing positive times (got {list(snaps)})")
+        if snaps and snaps[-1] > self.t_max:
+            raise CaseError("evolution.snapshots", f"{snaps[-1]:g} is after t_max = {self.t_max:g}: it would never be taken")
         object.__setattr__(self, "snapshots", snaps)
 
     def to_dict(self):
