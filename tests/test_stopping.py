@@ -65,7 +65,8 @@ def test_stopped_profile_does_not_depend_on_the_intensity_down_to_1e_4():
     case = _box(1e-4)
     U, _, _ = similarity_1d(case.source, 1.0, case.material, run.points[:, 0])
     assert run.converged
-    assert np.abs(run.profile - base).max() <= np.abs(base - (U - U.min())).max() + np.abs(run.profile - (U - U.min())).max()
+    exact = U - U.min()
+    assert np.abs(run.profile - base).max() <= np.abs(base - exact).max() + np.abs(run.profile - exact).max()
 
 
 def test_a_strong_source_is_reported_unstable_not_converged():
@@ -90,3 +91,33 @@ def test_unstable_run_exits_with_its_own_status(tmp_path, capsys):
     assert main(["evolve", str(path), "--json"]) == EXIT_UNSTABLE
     err = capsys.readouterr().err
     assert "does not settle" in err and "siloheap stability" in err
+
+
+def test_a_symmetric_run_that_reaches_an_unstable_state_says_so():
+    """c = 1 on the 1D box: the run meets the similarity criteria at t ≈ 12.6, before its
+    antisymmetric unstable mode (σ ≈ 0.88 at h = 0.02) has grown out of round-off. The state
+    it reached is checked: the run ends "unstable", with the eigenvalue's growth and period.
+    Below the threshold (c = 0.1) the same check finds σ < 0 and the run converges.
+    """
+    run = sh.evolve(_box(5.0))
+    assert run.meta["stop"] == "unstable" and not run.converged
+    assert run.meta["instability"]["growth"] > 0.5
+    assert run.meta["stability"]["checked"] and run.meta["stability"]["sigma"] > 0
+    stable = sh.evolve(_box(0.5))
+    assert stable.converged and stable.meta["stability"]["sigma"] < 0
+
+
+def test_stability_command_reports_the_leading_mode_and_the_scan(tmp_path, capsys):
+    """JSON keys of ``siloheap stability``: c, sigma, omega; with --scan, c_star and rows."""
+    import json
+
+    path = tmp_path / "box.toml"
+    path.write_text(
+        '[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "box"\nlower = [0.4]\nupper = [0.6]\n'
+        "intensity = 2.5\n[grid]\nh = 0.05\n"
+    )
+    assert main(["stability", str(path), "--json", "--modes", "2", "--scan"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["c"] == pytest.approx(0.5) and out["sigma"] > 0 and out["omega"] > 0
+    assert 0.15 < out["c_star"] < 0.3  # measured 0.197 at h = 0.02, 0.213 at h = 0.04
+    assert {"c", "sigma", "omega"} <= set(out["rows"][0])

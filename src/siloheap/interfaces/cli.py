@@ -21,6 +21,8 @@ __all__ = ["main"]
 #: Exit statuses (documented in the README).
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_IO, EXIT_UNSTABLE = 0, 1, 2, 3, 4
 EXIT_INTERNAL, EXIT_INTERRUPTED = 70, 130
+#: Intensities of ``stability --scan``.
+SCAN_POINTS = 13
 #: Seconds between checkpoints when --checkpoint-every is not given.
 DEFAULT_CHECKPOINT_EVERY = 60.0
 OUT_SUFFIXES = {"similarity": (".npz", ".vtu"), "evolve": (".npz",)}
@@ -39,6 +41,16 @@ def _positive_float(text):
         raise argparse.ArgumentTypeError(f"must be a number (got {text!r})") from None
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a positive number (got {text!r})")
+    return value
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer (got {text!r})") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer (got {text!r})")
     return value
 
 
@@ -65,7 +77,10 @@ def build_parser():
     p = sub.add_parser("similarity", help="similarity solution (exact or finite elements)")
     p.add_argument("case", help="TOML case file")
     p.add_argument(
-        "--method", choices=("exact", "fe"), default="fe", help="exact formulas or finite elements (default fe)"
+        "--method",
+        choices=("exact", "fe", "paper"),
+        default="fe",
+        help="exact formulas, the true finite-element solution (default) or the paper's construction",
     )
     p.add_argument(
         "--solver", choices=("auto", "direct", "amg"), help="FE linear solver (default auto)"
@@ -96,6 +111,13 @@ def build_parser():
     p = sub.add_parser("compare", help="exact vs finite elements vs stopped evolution")
     p.add_argument("case", help="TOML case file")
     p.add_argument("--json", action="store_true", help="print JSON")
+    _memory_option(p)
+
+    p = sub.add_parser("stability", help="leading eigenvalues of the evolution at the similarity state")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--modes", type=_positive_int, default=4, help="eigenvalues to compute (default 4)")
+    p.add_argument("--scan", action="store_true", help="scan the intensity and locate the critical c*")
     _memory_option(p)
 
     p = sub.add_parser("table1", help="the paper's convergence table (1D)")
@@ -235,7 +257,7 @@ def cmd_similarity(args):
     case = load_case(args.case)
     if args.out and args.out.endswith(".vtu"):
         if args.method == "exact":
-            raise CaseError("--out", "a .vtu file needs the finite-element mesh: use --method fe or save .npz")
+            raise CaseError("--out", "a .vtu file needs a finite-element mesh: use --method fe or save .npz")
         _need_extra("--out", "io")
     options = {"solver": args.solver} if args.solver is not None else {}
     result = similarity(case, args.method, **options)
@@ -254,9 +276,12 @@ def cmd_similarity(args):
         "V_min": float(finite_V.min()),
         "V_max": float(finite_V.max()),
     }
-    if args.method == "fe":
+    if args.method != "exact":
         summary["cells"] = len(result.cells)
         summary["seconds"] = sum(result.meta["timings"].values())
+    for key in ("newton_iterations", "newton_decrement", "exchange_residual_max", "exchange_residual_l1"):
+        if key in result.meta:
+            summary[key] = result.meta[key]
     if args.out:
         summary["out"] = args.out
     _print(summary, args.json, f"similarity solution ({args.method}) of {args.case}")
@@ -345,6 +370,47 @@ def cmd_compare(args):
     _print(summary, args.json, f"comparison for {args.case}")
 
 
+def cmd_stability(args):
+    from ..problem.case import load_case
+    from ..solvers.stability import scan, similarity_state, stability
+
+    case = load_case(args.case)
+    if case.source.time_dependent:
+        raise CaseError("source", "a moving or time-dependent source has no similarity state to linearise about")
+    if (case.evolution.scheme, case.evolution.slope) != ("conservative", "godunov"):
+        raise CaseError(
+            "evolution.scheme", "the stability analysis linearises the default scheme (conservative, godunov)"
+        )
+    state = similarity_state(case)
+    result = stability(case, modes=args.modes, state=state)
+    summary = result.to_dict()
+    if args.scan:
+        import numpy as np
+
+        # Intensities over four decades around the natural scale βL/γ of the critical c*
+        # (measured c* = 0.18 βL/γ for the 1D box, 0.13 for the square's central ball).
+        lower, upper = case.silo.bounds()
+        natural = case.material.beta * float(np.max(upper - lower)) / case.material.gamma
+        table = scan(case, cs=natural * np.geomspace(1e-3, 10.0, SCAN_POINTS), state=state)
+        summary["c_star"] = table["c_star"]
+        summary["rows"] = table["rows"]
+    if args.json:
+        print(json.dumps(summary, indent=2, default=_json_default))
+        return EXIT_OK
+    verdict = "unstable" if result.sigma > 0 else "stable"
+    print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}): {verdict}")
+    print(f"  {'sigma':>12} {'omega':>12}")
+    for z in result.eigenvalues:
+        print(f"  {z.real:12.5g} {abs(z.imag):12.5g}")
+    if args.scan:
+        c_star = summary["c_star"]
+        print("critical intensity c* = " + (f"{c_star:.6g}" if c_star is not None else "not found in the scan"))
+        print(f"  {'c':>12} {'sigma':>12} {'omega':>12}")
+        for row in summary["rows"]:
+            print(f"  {row['c']:12.5g} {row['sigma']:12.5g} {row['omega']:12.5g}")
+    return EXIT_OK
+
+
 def cmd_table1(args):
     from .compare import TABLE1_H, table1
 
@@ -382,6 +448,7 @@ COMMANDS = {
     "similarity": cmd_similarity,
     "evolve": cmd_evolve,
     "compare": cmd_compare,
+    "stability": cmd_stability,
     "table1": cmd_table1,
     "paper": cmd_paper,
 }

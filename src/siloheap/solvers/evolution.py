@@ -39,7 +39,7 @@ from .control import TimeStepController
 from .options import SAFETY, EvolutionOptions
 from .state import State
 from .stepper import GridStepper
-from .trackers import OscillationWatch, SimilarityStop, Snapshots
+from .trackers import OscillationWatch, SimilarityStop, Snapshots, StabilityCheck
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "SAFETY", "NEGATIVE_RTOL"]
 
@@ -64,7 +64,7 @@ class Evolution:
         self.options = case.evolution if options is None else options
         self.material = case.material
         self.stepper = GridStepper(case, self.options)
-        self.watch = None
+        self.watch = self.check = None
         self.previous = None
 
     @property
@@ -89,8 +89,8 @@ class Evolution:
         """
         if not self.stepper.static:
             return []
-        self.watch = OscillationWatch()
-        return [SimilarityStop(self.options.tol), self.watch]
+        self.watch, self.check = OscillationWatch(), StabilityCheck()
+        return [SimilarityStop(self.options.tol), self.check, self.watch]
 
     def resume(self, path):
         """The state saved in a checkpoint, after checking that it belongs to this run.
@@ -243,13 +243,20 @@ class Evolution:
             meta={
                 "method": "fd",
                 "stop": reason,
-                "instability": self.watch.measured if self.watch is not None and reason in UNSETTLED else None,
+                "instability": self._instability(reason),
+                "stability": None if self.check is None else self.check.summary,
                 "case": self.case.to_dict(),
                 "options": self.options.to_dict(),
                 "area": stepper.area,
             },
             **snaps,
         )
+
+
+    def _instability(self, reason):
+        if reason not in UNSETTLED:
+            return None
+        return next((t.measured for t in (self.check, self.watch) if t is not None and t.measured), None)
 
 
 def _last_good(state):

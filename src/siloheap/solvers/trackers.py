@@ -118,6 +118,67 @@ class SimilarityStop(Tracker):
         return "similarity" if state.converged else None
 
 
+#: Grids up to this many active nodes have the state they stop at checked for stability
+#: (measured: 0.1–0.3 s in 1D, about 1.5 s on a 26² square); beyond, the result says
+#: the check was not made and ``siloheap stability`` makes it.
+STABILITY_CHECK_MAX_NODES = 2000
+
+
+class StabilityCheck(Tracker):
+    """When the similarity criteria stop a run, check that the state reached is stable.
+
+    A run can reach a similarity state that is linearly unstable before its unstable
+    mode has grown: from the empty silo a symmetric case stays symmetric to round-off,
+    and an antisymmetric unstable mode needs a long time to grow out of 1e-16. The
+    state is polished by Newton's method on the scheme's steady equations and the
+    rightmost eigenvalue of the linearised scheme near the real axis is computed
+    (:func:`siloheap.solvers.stability.stability`, one window); if it has σ > 0 the run ends as
+    ``"unstable"``, not ``"similarity"``. Only the Cartesian grid's default scheme
+    (conservative, Godunov) on up to ``STABILITY_CHECK_MAX_NODES`` nodes is checked.
+
+    References
+    ----------
+    docs/stability.md.
+    """
+
+    def __init__(self, max_nodes=STABILITY_CHECK_MAX_NODES):
+        self.max_nodes = max_nodes
+        self.measured = None
+        self.summary = {"checked": False}
+
+    def applies(self, evolution):
+        opts = evolution.options
+        return (
+            hasattr(evolution.stepper, "grid")
+            and evolution.stepper.n_active <= self.max_nodes
+            and (opts.scheme, opts.slope) == ("conservative", "godunov")
+        )
+
+    def handle(self, evolution, state):
+        if not state.converged or self.summary["checked"]:
+            return None
+        if not self.applies(evolution):
+            self.summary = {"checked": False, "reason": "not checked here: use siloheap stability"}
+            return None
+        from .stability import SemiDiscrete, SimilarityState, newton_similarity, stability
+
+        stepper = evolution.stepper
+        semi = SemiDiscrete.from_case(evolution.case)
+        u, v = stepper.to_nodes(state.u), stepper.to_nodes(state.v)
+        U, V, c, residual, iterations = newton_similarity(semi, u - u.min(), v)
+        similar = SimilarityState(semi, U, V, c, residual, c, iterations, state.t, {})
+        # One shift-invert window on the real axis (measured 0.1–0.6 s where the full scan
+        # of windows took 0.6–330 s); ``siloheap stability`` scans the whole axis.
+        result = stability(evolution.case, modes=1, state=similar, frequencies=[0.0])
+        self.summary = {"checked": True, "sigma": result.sigma, "omega": result.omega}
+        if result.sigma > 0:
+            state.converged = False
+            period = 2 * np.pi / result.omega if result.omega > 0 else None
+            self.measured = {"growth": result.sigma, "period": period, "source": "eigenvalue"}
+            return "unstable"
+        return None
+
+
 #: The oscillation watch compares the spread's maxima over windows of this many
 #: relaxation times ...
 WATCH_WINDOW_TIMES = 5.0
