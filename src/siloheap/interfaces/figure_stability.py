@@ -104,7 +104,8 @@ def figure_sigma_of_c(out, quick=False):
         (axes[1], "square", square_case, hs_square, "unit square, f on B(centre, 0.1)"),
     ):
         for h in hs:
-            scan = st.scan(make(h), cs=cs, modes=4)
+            # The quick check takes the real-axis window only (same σ(c) at h = 0.04, 0.02).
+            scan = st.scan(make(h), cs=cs, modes=4, **({"frequencies": [0.0]} if quick else {}))
             data[key].append(scan)
             c = [row["c"] for row in scan["rows"]]
             sigma = [row["sigma"] for row in scan["rows"]]

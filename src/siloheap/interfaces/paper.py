@@ -207,7 +207,7 @@ def _similarity_vs_evolution(out, name, source, title, quick):
         [fe, fd],
         Path(out) / name,
         ["similarity (FE)", "asymptotic profile (FD)"],
-        title=f"{title}; N = {len(fd.axis_x)}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
+        title=f"{title}; N = {round(1 / case.h) + 1}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
         f"‖v^e − v^d‖∞ = {errors['v_err']:.2e} (FD stopped at t = {fd.t:.1f})",
     )
     return [Path(out) / name]
@@ -262,8 +262,15 @@ def animation_cylinder(out, quick=False):
     return [path]
 
 
-#: Every experiment of ``siloheap paper``, in order.
-FIGURES = (
+def _beyond():
+    """The experiments beyond the paper: stability of the similarity state."""
+    from . import figure_stability
+
+    return (figure_stability.figure_sigma_of_c, figure_stability.figure_unstable_modes)
+
+
+#: Every experiment of the paper reproduced by ``siloheap paper``, in order ...
+PAPER_FIGURES = (
     figure_example1,
     figure_growing_heaps_1d,
     figure_small_source,
@@ -274,6 +281,8 @@ FIGURES = (
     write_table1,
     animation_cylinder,
 )
+#: ... followed by those beyond it.
+FIGURES = PAPER_FIGURES + _beyond()
 
 
 def run_example(figure, argv=None):
