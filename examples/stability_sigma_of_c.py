@@ -1,4 +1,4 @@
-"""Beyond the paper: the leading growth rate σ(c) of the similarity state, with the critical c*, for the 1D box and the square.
+"""Beyond the paper: the growth rate σ(c) of the similarity state and the critical c* (1D box, square).
 
 The evolution linearised at its discrete similarity state, in the frame that rises with
 it; shift-invert Arnoldi for the rightmost eigenvalues (docs/stability.md).

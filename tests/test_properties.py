@@ -4,7 +4,8 @@ Case tables are generated — valid ones, and valid ones with one value or key m
 something else (a wrong type, a string for a list, a boolean for a number, a nested list,
 a huge integer, an unknown key, a missing key). For each: ``siloheap check`` either accepts
 it (status 0) or refuses it in one line naming a key (status 2); whatever it accepts,
-``similarity`` and ``evolve`` run.
+``similarity`` and ``evolve`` run (an evolution may end unsettled, status 4, with its
+one line).
 """
 
 import tomllib
@@ -33,7 +34,8 @@ ODD_VALUES = st.sampled_from(
 def _term(kind, inside):
     d = len(inside)
     if kind == "box":
-        return {"kind": "box", "lower": [x - 0.05 for x in inside], "upper": [x + 0.05 for x in inside], "intensity": 1.0}
+        lower, upper = [x - 0.05 for x in inside], [x + 0.05 for x in inside]
+        return {"kind": "box", "lower": lower, "upper": upper, "intensity": 1.0}
     if kind == "ball":
         return {"kind": "ball", "center": inside, "radius": 0.05, "intensity": 1.0}
     if kind == "point":
@@ -104,10 +106,12 @@ def test_any_case_table_is_a_run_or_one_line(data, tmp_path, capsys):
         assert err.count("\n") == 1 and err.startswith("siloheap: error: ") and ":" in err[17:], err
         return
     assert err == ""
-    for argv in (["similarity", str(path)], ["evolve", str(path)]):
-        code = main(argv)
-        err = capsys.readouterr().err
-        assert code == 0, (argv, err)
+    assert main(["similarity", str(path)]) == 0, capsys.readouterr().err
+    # A run may end at similarity (0) or, above the critical pouring rate, unsettled (4).
+    code = main(["evolve", str(path)])
+    err = capsys.readouterr().err
+    assert code in (0, 4), err
+    assert code == 0 or (err.count("\n") == 1 and "does not settle" in err), err
 
 
 @pytest.mark.parametrize("shape", sorted(SILOS))

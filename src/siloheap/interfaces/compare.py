@@ -60,7 +60,11 @@ def fe_at_points(fe, points):
     -------
     U, V : ndarray, shape (n,)
         NaN at points outside the mesh (a curved wall's polygon Ω_h lies inside Ω).
+        At the mesh's own nodes (an evolution on the same triangulation) the nodal
+        values themselves, without interpolation.
     """
+    if points.shape == fe.points.shape and np.array_equal(points, fe.points):
+        return fe.U.copy(), fe.V.copy()
     from ..discretisations.mesh import Mesh
 
     if fe.points.shape[1] == 1:
@@ -93,10 +97,13 @@ def compare_runs(case, evolution=None, solver="auto"):
     fe : SimilarityResult
     fd : EvolutionResult
     errors : dict
-        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ at the grid nodes (the
-        two methods share their nodes on grid-aligned silos; elsewhere the finite
-        elements are interpolated, and nodes outside Ω_h are left out), with
-        ``t_stop``, ``steps``, ``converged``, ``c``, ``growth``, ``mass_error``.
+        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ at the evolution's nodes
+        (the two methods share their nodes on grid-aligned silos and on the
+        triangulation of a curved silo; a masked grid's nodes get the finite elements
+        interpolated, and nodes outside Ω_h are left out), with ``t_stop``, ``steps``,
+        ``converged``, ``stop``, ``c``, ``growth``, ``mass_error``; and the paper's
+        construction against the true solution on the same nodes: ``u_paper_err``,
+        ``v_paper_err``, with the exchange residuals (max, relative to c) of both.
     """
     from ..solvers.evolution import evolve
     from ..solvers.similarity import similarity
@@ -104,17 +111,25 @@ def compare_runs(case, evolution=None, solver="auto"):
     clock = time.perf_counter()
     fe = similarity(case, "fe", solver=solver)
     t_fe = time.perf_counter() - clock
+    paper = similarity(case, "paper", solver=solver)
     clock = time.perf_counter()
     fd = evolve(case) if evolution is None else evolution
     t_fd = time.perf_counter() - clock
     U_fe_nodes, V_fe_nodes = fe_at_points(fe, fd.points)
+    U_paper_nodes, V_paper_nodes = fe_at_points(paper, fd.points)
     inside = np.isfinite(U_fe_nodes)
+    U_paper_nodes = U_paper_nodes - U_paper_nodes[inside].min()
     U_fe_nodes = U_fe_nodes - U_fe_nodes[inside].min()
     profile = fd.u - fd.u[inside].min()
     errors = {
         "u_err": float(np.abs(U_fe_nodes - profile)[inside].max()),
         "v_err": float(np.abs(V_fe_nodes - fd.v)[inside].max()),
+        "u_paper_err": float(np.abs(U_paper_nodes - U_fe_nodes)[inside].max()),
+        "v_paper_err": float(np.abs(V_paper_nodes - V_fe_nodes)[inside].max()),
+        "exchange_residual_fe": _residual_max(fe),
+        "exchange_residual_paper": _residual_max(fe, paper),
         "compared_nodes": int(inside.sum()),
+        "stop": fd.meta.get("stop"),
         "t_stop": fd.t,
         "steps": fd.steps,
         "converged": fd.converged,
@@ -127,6 +142,15 @@ def compare_runs(case, evolution=None, solver="auto"):
         "comparison": "fe vs fd: U and nodal V at the grid nodes; against the exact solution: " + V_COMPARISON,
     }
     return fe, fd, errors
+
+
+def _residual_max(fe, pair=None):
+    """max |γ(α − |∇U|)V − c|/c per cell of a finite-element pair (the true one's by default)."""
+    pair = fe if pair is None else pair
+    res = fe.meta.get("residuals", {})
+    if pair is fe:
+        return float(res["exchange"]["max"]) if "exchange" in res else None
+    return float(res["start_exchange"]["max"]) if "start_exchange" in res else None
 
 
 def compare(case, evolution=None, solver="auto"):

@@ -263,10 +263,14 @@ def animation_cylinder(out, quick=False):
 
 
 def _beyond():
-    """The experiments beyond the paper: stability of the similarity state."""
-    from . import figure_stability
+    """The experiments beyond the paper: the true similarity solution, and its stability."""
+    from . import figure_stability, figure_true
 
-    return (figure_stability.figure_sigma_of_c, figure_stability.figure_unstable_modes)
+    return (
+        figure_true.figure_true_vs_paper,
+        figure_stability.figure_sigma_of_c,
+        figure_stability.figure_unstable_modes,
+    )
 
 
 #: Every experiment of the paper reproduced by ``siloheap paper``, in order ...

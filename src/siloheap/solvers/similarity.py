@@ -1,15 +1,20 @@
-"""Similarity solutions of a case, by the exact formulas or by finite elements.
+"""Similarity solutions of a case: the exact formulas, the true finite-element solution, the paper's.
 
 A similarity solution u = U(x) + c t, v = V(x) keeps the heap's shape while it rises
-at the mean pouring intensity c (docs/method.md §2). :func:`similarity` dispatches to the exact
-formulas of :mod:`siloheap.exact` or to the finite elements of :mod:`siloheap.fem`.
+at the mean pouring intensity c (docs/method.md §2). :func:`similarity` dispatches:
+
+* ``exact`` — the closed forms of :mod:`siloheap.solvers.exact` (1D, radial disks);
+* ``fe`` — the true similarity solution, the minimiser of a convex functional on P1
+  elements (:mod:`siloheap.solvers.newton`, docs/true-similarity.md);
+* ``paper`` — the paper's finite-element construction (:mod:`siloheap.solvers.fem`),
+  exact in 1D and for radial data, and the Newton method's warm start.
 """
 
 from ..errors import CaseError
 
 __all__ = ["similarity", "METHODS"]
 
-METHODS = ("exact", "fe")
+METHODS = ("exact", "fe", "paper")
 
 
 def similarity(case, method="fe", **options):
@@ -17,12 +22,10 @@ def similarity(case, method="fe", **options):
 
     Parameters
     ----------
-    case : siloheap.case.Case
-    method : {"exact", "fe"}
-        ``exact``: the closed forms (1D any source; disks with radial sources);
-        ``fe``: the P1/P0 finite-element characterisation on ``case.silo.mesh``.
+    case : siloheap.problem.case.Case
+    method : {"exact", "fe", "paper"}
     **options
-        Passed to :func:`siloheap.fem.solve_similarity` (e.g. ``solver``).
+        For ``fe`` and ``paper``: ``solver`` ("auto", "direct", "amg") and ``mesh``.
 
     Returns
     -------
@@ -31,10 +34,16 @@ def similarity(case, method="fe", **options):
     if case.source.time_dependent:
         raise CaseError("source", "a similarity solution needs a source that does not change with time")
     if method == "exact":
+        if options:
+            raise CaseError("method", f"the exact method takes no options (got {', '.join(options)})")
         from .exact import exact_similarity
 
         return exact_similarity(case)
     if method == "fe":
+        from .newton import solve_true_similarity
+
+        return solve_true_similarity(case, **options)
+    if method == "paper":
         from .fem import solve_similarity
 
         return solve_similarity(case, **options)

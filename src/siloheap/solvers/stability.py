@@ -663,7 +663,7 @@ def similarity_state(
 
         t0 = time.perf_counter()
         ref_case = scaled_case(case, factor, h=semi.h)
-        options = siloheap.EvolutionOptions(scheme="conservative", slope="godunov", tol=tol)
+        options = siloheap.EvolutionOptions(scheme="conservative", slope="godunov", tol=tol, discretisation="grid")
         run = siloheap.evolve(ref_case, options)
         timings["evolution"] = time.perf_counter() - t0
         evolution_t = float(run.t)
