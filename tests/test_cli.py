@@ -136,11 +136,13 @@ h = 0.1
 [evolution]
 t_max = 3.0
 snapshots = [1.0, 2.0]
+discretisation = "grid"
 """
 
 
 def test_evolve_2d_with_a_moving_inlet(write_case, tmp_path, capsys):
-    """A case file with a moving ball: the run pours π r² f t, keeps it all, and saves the active nodes."""
+    """A case file with a moving ball on the grid: the run pours π r² f t (the cells' exact areas),
+    keeps it all, and saves the active nodes."""
     out = tmp_path / "disk.npz"
     code, text, _ = _run(capsys, "evolve", write_case(DISK_CASE), "--out", out, "--json")
     assert code == 0
@@ -152,6 +154,21 @@ def test_evolve_2d_with_a_moving_inlet(write_case, tmp_path, capsys):
     assert np.all(np.hypot(*result.points.T) <= 1.0 + 1e-12)
     np.testing.assert_array_equal(result.snapshot_t, [1.0, 2.0])
     assert result.on_grid(result.u).shape == tuple(result.grid_shape)
+
+
+def test_evolve_on_the_mesh_with_a_moving_inlet(write_case, tmp_path, capsys):
+    """The same moving ball on the disk's triangulation (the default there): the poured mass is the
+    P1 load's, π r² f t to its clipped quadrature (relative error below 1e-3 at h = 0.1), all kept."""
+    out = tmp_path / "disk.npz"
+    text_case = DISK_CASE.replace('discretisation = "grid"', 'discretisation = "auto"')
+    code, text, _ = _run(capsys, "evolve", write_case(text_case), "--out", out, "--json")
+    assert code == 0
+    summary = json.loads(text)
+    result = sh.load_result(out)
+    assert result.cells is not None and result.grid_shape is None
+    assert result.poured == pytest.approx(np.pi * 0.15**2 * 3.0, rel=1e-3)
+    assert abs(summary["mass_error"]) < 1e-12
+    np.testing.assert_array_equal(result.snapshot_t, [1.0, 2.0])
 
 
 def test_compare_2d_json(write_case, capsys):

@@ -23,7 +23,7 @@ class MinV(Tracker):
         self.balance = 0.0
 
     def handle(self, evolution, state):
-        self.v_min = min(self.v_min, state.v[evolution.grid.mask].min())
+        self.v_min = min(self.v_min, evolution.stepper.to_nodes(state.v).min())
         self.balance = max(self.balance, abs(evolution.mass(state) - state.poured) / state.poured)
 
 

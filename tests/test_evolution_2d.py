@@ -6,6 +6,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
+from siloheap.discretisations.mesh import mesh_silo
 from siloheap.interfaces.compare import compare_runs, observed_orders
 from siloheap.solvers.exact import exact_at
 from siloheap.solvers.trackers import Checkpoint, load_checkpoint
@@ -36,7 +37,12 @@ def test_fd_on_a_disk_against_the_radial_exact_solution():
     hs = [0.05, 0.025, 0.0125]
     errors_u, errors_v = [], []
     for h in hs:
-        case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=h)
+        case = sh.Case(
+            silo=sh.Disk(1.0),
+            source=[sh.Ball([0, 0], 0.3, 1.0)],
+            h=h,
+            evolution=sh.EvolutionOptions(discretisation="grid"),
+        )
         run = sh.evolve(case)
         assert run.converged
         U, V, _ = exact_at(case, run.points)
@@ -60,18 +66,24 @@ SHAPES = {
 
 @pytest.mark.parametrize("name", SHAPES)
 @pytest.mark.parametrize("material", [sh.Material(1, 1, 1), sh.Material(0.6, 1.7, 2.5)])
-def test_mass_positivity_and_stop_on_every_shape(name, material):
-    """Masked grids: Σ|cell|(u + v) = poured at every step (round-off), v ≥ 0, the run stops; the
-    poured mass is the exact integral of f over the control volumes."""
+@pytest.mark.parametrize("discretisation", ["grid", "mesh"])
+def test_mass_positivity_and_stop_on_every_shape(name, material, discretisation):
+    """Masked grids and triangulations: Σ|cell|(u + v) = poured at every step (round-off), v ≥ 0,
+    the run stops; the poured mass is the exact integral of f over the control volumes (on the
+    triangulation: the P1 load, Σ_i ∫ f φ_i)."""
     silo, terms = SHAPES[name]
-    case = sh.Case(silo=silo, source=terms, h=0.05 if name != "lshape" else 0.025, material=material)
+    options = sh.EvolutionOptions(discretisation=discretisation)
+    case = sh.Case(silo=silo, source=terms, h=0.05 if name != "lshape" else 0.025, material=material, evolution=options)
     watch = MinV()
     run = sh.evolve(case, trackers=[watch])
     assert run.converged
     assert watch.v_min >= 0.0
     assert watch.balance < 1e-12
-    grid = Grid(case.silo, case.h)
-    rate = case.source.cell_masses(grid.bounds).ravel()[grid.index].sum()
+    if discretisation == "grid":
+        grid = Grid(case.silo, case.h)
+        rate = case.source.cell_masses(grid.bounds).ravel()[grid.index].sum()
+    else:
+        rate = case.source.load(mesh_silo(case.silo, case.h), case.silo).sum()
     assert run.poured == pytest.approx(rate * run.t, rel=1e-12)
     # Points are the grid nodes inside the silo.
     assert np.all(silo.contains(run.points))
@@ -81,7 +93,8 @@ def test_moving_inlet_in_a_cylindrical_silo():
     """A ball moving along a path inside the disk pours exactly π r² f per unit time (cells integrate the
     disk exactly), all of which stays in the silo; the heap is highest under the inlet's last position."""
     inlet = sh.Ball(None, 0.15, 1.0, path=[[0.0, -0.5, 0.0], [3.0, 0.5, 0.0], [6.0, 0.0, 0.5]])
-    case = sh.Case(silo=sh.Disk(1.0), source=[inlet], h=0.05, evolution=sh.EvolutionOptions(t_max=8.0))
+    options = sh.EvolutionOptions(t_max=8.0, discretisation="grid")
+    case = sh.Case(silo=sh.Disk(1.0), source=[inlet], h=0.05, evolution=options)
     run = sh.evolve(case)
     assert run.poured == pytest.approx(np.pi * 0.15**2 * 8.0, rel=1e-12)
     assert run.mass == pytest.approx(run.poured, rel=1e-12)

@@ -165,7 +165,7 @@ class SimilarityResult(_Result):
 
     def _vtu_mesh(self):
         if self.cells is None:
-            raise ValueError("--out: only a finite-element similarity result has a mesh for VTK; save .npz")
+            raise ValueError("only a finite-element similarity result has a mesh for VTK; save .npz")
         cell_data = {"V_cells": self.V_cells} if self.V_cells is not None else {}
         return self.points, self.cells, {"U": self.U, "V": self.V}, cell_data
 
@@ -198,12 +198,14 @@ class EvolutionResult(_Result):
         it tends to c as the rolling layer settles.
     c : float
         Mean pouring intensity on the discrete silo at the last step.
-    grid_shape : ndarray of int, shape (2,)
-        (Ny, Nx).
-    grid_index : ndarray of int, shape (n,)
+    grid_shape : ndarray of int, shape (2,), optional
+        (Ny, Nx), for an evolution on the Cartesian grid.
+    grid_index : ndarray of int, shape (n,), optional
         Flat indices of the active nodes in the (Ny, Nx) grid.
-    axis_x, axis_y : ndarray
+    axis_x, axis_y : ndarray, optional
         Node coordinates along each axis (axis_y has one entry in 1D).
+    cells : ndarray of int, shape (m, 3), optional
+        The triangles, for an evolution on a triangulation (no grid layout then).
     snapshot_t : ndarray, shape (k,), optional
     snapshot_u, snapshot_v : ndarray, shape (k, n), optional
     meta : dict
@@ -221,10 +223,11 @@ class EvolutionResult(_Result):
     v_residual: float
     growth: float
     c: float
-    grid_shape: np.ndarray
-    grid_index: np.ndarray
-    axis_x: np.ndarray
-    axis_y: np.ndarray
+    grid_shape: np.ndarray | None = None
+    grid_index: np.ndarray | None = None
+    axis_x: np.ndarray | None = None
+    axis_y: np.ndarray | None = None
+    cells: np.ndarray | None = None
     snapshot_t: np.ndarray | None = None
     snapshot_u: np.ndarray | None = None
     snapshot_v: np.ndarray | None = None
@@ -238,12 +241,16 @@ class EvolutionResult(_Result):
 
     def on_grid(self, values, fill=np.nan):
         """Values at the active nodes (n,) as a grid array (Ny, Nx), `fill` outside."""
+        if self.grid_shape is None:
+            raise ValueError("this evolution ran on a triangulation: it has no grid layout")
         out = np.full(int(np.prod(self.grid_shape)), fill, dtype=float)
         out[self.grid_index] = values
         return out.reshape(tuple(self.grid_shape))
 
     def _vtu_mesh(self):
-        raise ValueError("an evolution result is saved as .npz")
+        if self.cells is None:
+            raise ValueError("an evolution on the grid is saved as .npz")
+        return self.points, self.cells, {"u": self.u, "v": self.v}, {}
 
 
 def load_result(path):

@@ -75,6 +75,8 @@ def grid_triangulation(result):
     """Triangles over the active grid nodes of a 2D evolution result, shape (m, 3)."""
     from ..discretisations.mesh import courant_cells
 
+    if getattr(result, "cells", None) is not None:
+        return result.cells
     return courant_cells(tuple(result.grid_shape), result.grid_index)
 
 

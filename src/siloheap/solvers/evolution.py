@@ -41,12 +41,37 @@ from .state import State
 from .stepper import GridStepper
 from .trackers import OscillationWatch, SimilarityStop, Snapshots, StabilityCheck
 
-__all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "SAFETY", "NEGATIVE_RTOL"]
+__all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "SAFETY", "NEGATIVE_RTOL"]
 
 #: The stop reasons of a run that did not settle into a similarity state.
 UNSETTLED = ("unstable",)
 #: A new v below −NEGATIVE_RTOL · max v is a failure, not round-off.
 NEGATIVE_RTOL = 1e-12
+
+
+def make_stepper(case, options):
+    """The stepper of the discretisation the options ask for (docs/mesh-evolution.md).
+
+    ``auto``: the Cartesian grid where the silo's walls lie on grid lines (interval,
+    rectangle, L-shape), finite volumes on the silo's triangulation elsewhere — a
+    curved wall is then a wall, not a staircase.
+    """
+    kind = options.discretisation
+    if kind == "auto":
+        kind = "grid" if case.silo.grid_aligned else "mesh"
+    if kind == "grid":
+        return GridStepper(case, options)
+    if case.dim != 2:
+        raise CaseError("evolution.discretisation", "the triangulation is for 2D silos: use grid in 1D")
+    if (options.scheme, options.slope) != ("conservative", "godunov"):
+        raise CaseError(
+            "evolution.discretisation",
+            "the mesh evolution has the conservative upwind scheme and its own upwind slope: "
+            "use discretisation = \"grid\" for the paper's variants",
+        )
+    from .mesh_stepper import MeshStepper
+
+    return MeshStepper(case, backend=options.backend)
 
 
 class Evolution:
@@ -63,7 +88,7 @@ class Evolution:
         self.case = case
         self.options = case.evolution if options is None else options
         self.material = case.material
-        self.stepper = GridStepper(case, self.options)
+        self.stepper = make_stepper(case, self.options)
         self.watch = self.check = None
         self.previous = None
 

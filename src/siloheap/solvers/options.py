@@ -9,19 +9,22 @@ from dataclasses import asdict, dataclass
 from .. import schema
 from ..errors import CaseError
 
-__all__ = ["EvolutionOptions", "TRANSPORTS", "SLOPES", "BACKENDS", "SAFETY", "NUMERICAL_OPTIONS"]
+__all__ = ["EvolutionOptions", "TRANSPORTS", "SLOPES", "BACKENDS", "DISCRETISATIONS", "SAFETY", "NUMERICAL_OPTIONS"]
 
 #: Transport formulas and slope choices: the integer flag a kernel takes is the
 #: position of the name here.
 TRANSPORTS = ("conservative", "node")
 SLOPES = ("godunov", "maxabs")
 BACKENDS = ("numba", "numpy")
+#: Where the evolution runs: "auto" takes the Cartesian grid on silos whose walls lie
+#: on grid lines (interval, rectangle, L-shape) and the silo's triangulation elsewhere.
+DISCRETISATIONS = ("auto", "grid", "mesh")
 #: Default Δt as a fraction of the stability bound (docs/method.md §5.4).
 SAFETY = 0.4
 #: The options that change the numbers a run computes: a checkpoint resumes only
 #: under the same values. The others (when to stop, what to record, which of two
 #: twin kernels) may change between a run and its continuation.
-NUMERICAL_OPTIONS = ("scheme", "slope", "safety")
+NUMERICAL_OPTIONS = ("scheme", "slope", "safety", "discretisation")
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,12 @@ class EvolutionOptions(schema.Table):
         Times at which to record u and v (the steps land on them exactly).
     backend : {"numba", "numpy"}
         The compiled kernel (default) or its numpy twin.
+    discretisation : {"auto", "grid", "mesh"}
+        The Cartesian grid (masked to a staircase on curved silos) or finite volumes on
+        the silo's triangulation; "auto" (default) takes the grid where the walls lie on
+        grid lines and the triangulation elsewhere (docs/mesh-evolution.md).
+    threads : int, optional
+        Threads of the compiled kernel; default automatic (docs/performance.md).
 
     References
     ----------
@@ -64,9 +73,12 @@ class EvolutionOptions(schema.Table):
     max_steps: int | None = None
     snapshots: tuple = ()
     backend: str = "numba"
+    discretisation: str = "auto"
+    threads: int | None = None
 
     def __post_init__(self):
-        for key, choices in (("scheme", TRANSPORTS), ("slope", SLOPES), ("backend", BACKENDS)):
+        choices = (("scheme", TRANSPORTS), ("slope", SLOPES), ("backend", BACKENDS), ("discretisation", DISCRETISATIONS))
+        for key, choices in choices:
             schema.name(getattr(self, key), f"evolution.{key}", choices)
         for key in ("tol", "t_max"):
             object.__setattr__(self, key, schema.number(getattr(self, key), f"evolution.{key}"))
@@ -74,6 +86,8 @@ class EvolutionOptions(schema.Table):
         if safety > 1:
             raise CaseError("evolution.safety", f"must be in (0, 1]: beyond 1 v can turn negative (got {safety!r})")
         object.__setattr__(self, "safety", safety)
+        if self.threads is not None:
+            object.__setattr__(self, "threads", schema.integer(self.threads, "evolution.threads"))
         if self.max_steps is not None:
             object.__setattr__(self, "max_steps", schema.integer(self.max_steps, "evolution.max_steps"))
         snaps = self.snapshots
@@ -83,7 +97,9 @@ class EvolutionOptions(schema.Table):
         if list(snaps) != sorted(set(snaps)):
             raise CaseError("evolution.snapshots", f"must be increasing positive times (got {list(snaps)})")
         if snaps and snaps[-1] > self.t_max:
-            raise CaseError("evolution.snapshots", f"{snaps[-1]:g} is after t_max = {self.t_max:g}: it would never be taken")
+            raise CaseError(
+                "evolution.snapshots", f"{snaps[-1]:g} is after t_max = {self.t_max:g}: it would never be taken"
+            )
         object.__setattr__(self, "snapshots", snaps)
 
     def to_dict(self):

@@ -1,0 +1,254 @@
+r"""The evolution's step on the silo's own triangulation: walls without staircases.
+
+.. math::
+
+    v_t = \beta\nabla\cdot(v\nabla u) - \gamma(\alpha - |\nabla u|)v + f, \qquad
+    u_t = \gamma(\alpha - |\nabla u|)v, \qquad \partial u/\partial n = 0 \text{ on the walls},
+
+by vertex-centred finite volumes on the triangulation the finite elements use
+(:func:`siloheap.discretisations.mesh.mesh_silo`): the median-dual control volumes of
+:class:`~siloheap.discretisations.dual.DualMesh`, upwind two-point fluxes with the P1
+transmissibility, a monotone upwind slope over the nodes' sectors, the pointwise
+implicit exchange of the Cartesian step (:mod:`siloheap.solvers.mesh_kernels`). A
+curved wall is the inscribed polygon Ω_h, and the control volumes of the wall nodes
+end on it.
+
+The source enters as the P1 load vector: node i receives the mass ∫ f φ_i per unit
+time, spread over |C_i| = ∫ φ_i. The load vector sums to ∫_{Ω_h} f, so the poured mass
+is exact; a uniform rain gives the rate f at every node. Moving inlets are
+re-integrated at every step on the triangles their path can reach.
+
+:class:`MeshStepper` holds the mesh and the source and does one step at a time; the
+time loop (Δt, stopping, observers) is not here.
+
+References
+----------
+Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
+"""
+
+import numpy as np
+
+from ..discretisations.dual import DualMesh
+from ..errors import CaseError
+from ..problem.material import Material
+from ..problem.sources import Ball, Function, Source
+from . import mesh_kernels
+from .mesh_kernels import StepStats
+from .stepper import Stepper
+
+__all__ = ["MeshStepper", "MeshSources", "StepStats", "BACKENDS"]
+
+BACKENDS = ("numba", "numpy")
+
+
+def _term_at(term, t):
+    """A time-independent copy of a time-dependent term, frozen at time t."""
+    if isinstance(term, Ball):
+        return Ball(center=np.asarray(term.center_at(t), dtype=float), radius=term.radius, intensity=term.intensity)
+    if isinstance(term, Function):
+        return Function(func=lambda x: term.func(x, t), dim=term.dim)
+    raise CaseError("source", f"a time-dependent {term.kind} term cannot be integrated on a mesh")
+
+
+def _reach(mesh, term):
+    """The sub-mesh of the triangles a time-dependent term can ever touch."""
+    if not isinstance(term, Ball):
+        return mesh
+    from ..discretisations.mesh import Mesh
+
+    path = term.path[:, 1:]
+    lower, upper = path.min(axis=0) - term.radius, path.max(axis=0) + term.radius
+    simplex = mesh.points[mesh.cells]
+    near = np.all((simplex.max(axis=1) >= lower) & (simplex.min(axis=1) <= upper), axis=1)
+    return Mesh(mesh.points, mesh.cells[near])
+
+
+class MeshSources:
+    """The source as the mesh kernel sees it: a rate (mass/area/time) per control volume.
+
+    Parameters
+    ----------
+    mesh : siloheap.discretisations.mesh.Mesh
+    silo : siloheap.problem.domains.Silo
+    source : siloheap.problem.sources.Source
+    volume : ndarray, shape (n,)
+        The control volumes |C_i| (= ∫ φ_i).
+    """
+
+    def __init__(self, mesh, silo, source, volume):
+        self.silo = silo
+        self.inv_volume = 1.0 / volume
+        self.dynamic = [(term, _reach(mesh, term)) for term in source if term.time_dependent]
+        static = [term for term in source if not term.time_dependent]
+        self.static_load = sum((term.load(mesh, silo) for term in static), np.zeros(len(volume)))
+        self.static_rate = self.static_load * self.inv_volume
+        self.static_total = float(self.static_load.sum())
+        self._rate = self.static_rate.copy()
+        self._t = None
+        self._total = self.static_total
+
+    def at(self, t):
+        """Rate array (n,) and total mass rate Σ |C_i| f_i = ∫ f at time t."""
+        if not self.dynamic:
+            return self.static_rate, self.static_total
+        if t != self._t:
+            load = self.static_load.copy()
+            for term, reach in self.dynamic:
+                load += _term_at(term, t).load(reach, self.silo)
+            np.multiply(load, self.inv_volume, out=self._rate)
+            self._t, self._total = t, float(load.sum())
+        return self._rate, self._total
+
+
+class MeshStepper(Stepper):
+    r"""One step of the two-layer model on the median-dual cells of a silo's triangulation.
+
+    .. math::
+
+        v^{n+1}_i = \frac{v^n_i + \Delta t\,(G_i + f_i)}{1 + \Delta t\,e_i}, \qquad
+        u^{n+1}_i = u^n_i + \Delta t\, e_i\, v^{n+1}_i,
+
+    with :math:`G_i = \beta \sum_j T_{ij} v_{up}(u_j - u_i)/|C_i|` and
+    :math:`e_i = \gamma(\alpha - |Du|_i)` (:mod:`siloheap.solvers.mesh_kernels`).
+
+    Parameters
+    ----------
+    problem : siloheap.problem.case.Case or siloheap.problem.domains.Silo
+        A case (its silo, h, source and material are used unless given here), or a 2D silo.
+    h : float, optional
+        Mesh size (the case's by default).
+    source : siloheap.problem.sources.Source or list of terms, optional
+        Required with a silo.
+    material : siloheap.problem.material.Material, optional
+        Default α = β = γ = 1 (or the case's).
+    mesh : siloheap.discretisations.mesh.Mesh, optional
+        The triangulation; ``mesh_silo(silo, h)`` by default.
+    backend : {"numba", "numpy"}
+        The compiled kernel (default) or its numpy twin.
+    negative : {"raise", "clip"}
+        What to do with non-Delaunay edges (see :class:`~siloheap.discretisations.dual.DualMesh`).
+
+    Attributes
+    ----------
+    dual : DualMesh
+    mesh : siloheap.discretisations.mesh.Mesh
+    shape : tuple
+        (n,): layers are node arrays.
+    points : ndarray, shape (n, 2)
+    volume : ndarray, shape (n,)
+        |C_i|.
+    area : float
+        |Ω_h|.
+    first_rate : float
+        The rate of the first step from the empty silo, which has none of its own:
+        αβ A, A the mesh's largest inverse altitude (αβ√2/h on a Courant
+        triangulation, the grid's αβ√d/h).
+    inv_altitude, laplacian_rate : float
+        A and Λ of :func:`siloheap.solvers.mesh_kernels.stability_rate`.
+    static : bool
+        True when the source does not change with time.
+
+    References
+    ----------
+    Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
+    """
+
+    def __init__(self, problem, h=None, source=None, material=None, *, mesh=None, backend="numba", negative="raise"):
+        if hasattr(problem, "silo"):
+            silo = problem.silo
+            h = problem.h if h is None else h
+            source = problem.source if source is None else source
+            material = problem.material if material is None else material
+        else:
+            silo = problem
+        if silo.dim != 2:
+            raise CaseError("silo", "the mesh evolution needs a 2D silo")
+        if source is None:
+            raise CaseError("source", "missing: give the source terms")
+        if not isinstance(source, Source):
+            source = Source(source)
+        source.validate(silo)
+        if backend not in BACKENDS:
+            raise CaseError("backend", f"must be one of {', '.join(BACKENDS)} (got {backend!r})")
+        if mesh is None:
+            if h is None:
+                raise CaseError("grid.h", "missing: give the mesh size h or a mesh")
+            from ..discretisations.mesh import mesh_silo
+
+            mesh = mesh_silo(silo, h)
+        self.silo, self.h, self.source = silo, h, source
+        self.material = Material() if material is None else material
+        self.mesh = mesh
+        self.dual = DualMesh.from_mesh(mesh, negative=negative)
+        self.sources = MeshSources(mesh, silo, source, self.dual.volume)
+        if self.sources.static_total <= 0 and not self.sources.dynamic:
+            raise CaseError("source", "no mass falls on the mesh")
+        self.arrays = mesh_kernels.DualArrays.from_dual(self.dual)
+        n = self.dual.n_nodes
+        self.kernel = mesh_kernels.numba_step(n) if backend == "numba" else mesh_kernels.step_numpy
+        self.shape = (n,)
+        self.points = self.dual.points
+        self.volume = self.dual.volume
+        self.area = self.dual.area
+        self.static = not self.sources.dynamic
+        self.inv_altitude = float(self.dual.inv_altitude.max())
+        self.laplacian_rate = float(self.dual.laplacian_rate.max())
+        mat = self.material
+        self.first_rate = mat.alpha * mat.beta * self.inv_altitude
+        self._stats = np.empty(mesh_kernels.N_STATS)
+
+    @property
+    def n_active(self):
+        """Number of nodes (every node is active)."""
+        return self.dual.n_nodes
+
+    def initial_state(self):
+        """The empty silo: u = v = 0, two arrays of shape (n,)."""
+        return np.zeros(self.shape), np.zeros(self.shape)
+
+    def step(self, u, v, t, dt, u_out, v_out):
+        """Advance (u, v) at time t by dt into (u_out, v_out).
+
+        Parameters
+        ----------
+        u, v : ndarray, shape (n,)
+        t, dt : float
+        u_out, v_out : ndarray, shape (n,)
+
+        Returns
+        -------
+        stats : StepStats
+        mass_rate : float
+            Σ |C_i| f_i at time t.
+        """
+        f, mass_rate = self.sources.at(t)
+        mat = self.material
+        self.kernel(u, v, f, self.arrays, mat.alpha, mat.beta, mat.gamma, dt, u_out, v_out, self._stats)
+        return StepStats(*self._stats.tolist()), mass_rate
+
+    def stability_rate(self, stats):
+        """The rate whose inverse bounds Δt, from a step's statistics."""
+        mat = self.material
+        return mesh_kernels.stability_rate(
+            stats.outflow_max, stats.v_max, self.inv_altitude, self.laplacian_rate, mat.alpha, mat.beta, mat.gamma
+        )
+
+    def mass_rate(self, t):
+        """Σ |C_i| f_i = ∫_{Ω_h} f at time t."""
+        return self.sources.at(t)[1]
+
+    def source_rate(self, t):
+        """The source rate per control volume at time t, shape (n,)."""
+        return self.sources.at(t)[0]
+
+    def mass(self, u, v):
+        """Σ |C_i| (u_i + v_i): the mass the scheme conserves."""
+        return float(self.volume @ (u + v))
+
+    def to_nodes(self, field):
+        """Values of a layer at the nodes, shape (n,) (layers already are)."""
+        return np.asarray(field)
+
+    def layout(self):
+        """What an evolution result needs to draw its node values: the triangles."""
+        return {"cells": self.mesh.cells}
