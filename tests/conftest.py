@@ -1,6 +1,14 @@
-"""Shared fixtures: small cases and a helper to write case files."""
+"""Shared fixtures: small cases and a helper to write case files.
 
+The suite runs many small sparse solves, where a multithreaded BLAS only adds
+synchronisation on a 2-core machine (measured: ARPACK windows up to 8× slower with two
+OpenBLAS threads while other processes ran): it runs them on one BLAS thread.
+"""
+
+import os
 import textwrap
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
 

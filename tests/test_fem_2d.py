@@ -15,7 +15,7 @@ def _disk_errors(source, material, hs, far=0.0):
     errors_u, errors_v = [], []
     for h in hs:
         case = sh.Case(silo=sh.Disk(1.0), source=source, h=h, material=material)
-        fe = sh.similarity(case, "fe")
+        fe = sh.similarity(case, "paper")
         r = np.linalg.norm(fe.points, axis=1)
         U, _, _ = similarity_radial(case.source, 1.0, np.zeros(2), material, r)
         rc = np.linalg.norm(fe.points[fe.cells].mean(axis=1), axis=1)
@@ -79,7 +79,7 @@ def test_mass_speed_and_bounds_on_every_silo(silo):
     case = sh.Case(
         silo=silo, source=[sh.Ball(center, 0.12, 2.0), sh.Point(center + 0.15, 0.05)], h=h, material=material
     )
-    fe = sh.similarity(case, "fe")
+    fe = sh.similarity(case, "paper")
     space = P1Space(fe.points, fe.cells)
     area = space.measure.sum()
     # The ball's edge is integrated on elements subdivided 4 times: an area error of about
@@ -93,7 +93,7 @@ def test_slope_stays_below_alpha_for_a_ball_source():
     """|∇u_h| ≤ α on every cell for a central ball (measured max 0.61 α at h = 0.02). Near a point source
     the P1 fit of the weighted problem overshoots α on a few cells around the point (see the notes)."""
     material = sh.Material(1.0, 1.0, 1.0)
-    fe = sh.similarity(sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=0.02, material=material), "fe")
+    fe = sh.similarity(sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=0.02, material=material), "paper")
     slopes = np.linalg.norm(P1Space(fe.points, fe.cells).gradient(fe.U), axis=1)
     assert slopes.max() <= material.alpha
 
