@@ -312,7 +312,8 @@ def test_a_closed_pipe_ends_quietly(case_file):
 
 def test_files_follow_the_umask(case_file, tmp_path):
     out = tmp_path / "run.npz"
-    code = f"import os; os.umask(0o022); from siloheap.interfaces.cli import main; main(['evolve', {case_file()!r}, '--out', {str(out)!r}, '--max-steps', '3'])"
+    argv = ["evolve", case_file(), "--out", str(out), "--max-steps", "3"]
+    code = f"import os; os.umask(0o022); from siloheap.interfaces.cli import main; main({argv!r})"
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
     assert out.stat().st_mode & 0o777 == 0o644
 
