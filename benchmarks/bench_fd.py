@@ -1,35 +1,44 @@
-"""Benchmark of the 2D evolution: the fused kernel against its numpy twin and against the
-memory bandwidth of this machine, and the wall time to similarity.
+"""Benchmark of the 2D grid step against two ceilings: a stencil that streams exactly what a step
+must, and the main-memory triad.
 
-    python benchmarks/bench_fd.py
+    python benchmarks/bench_fd.py [--sizes 201 501 1001 2001] [--seconds 2] [--numpy]
 
-Measured in one run, on this machine:
+Measured in one run, on this machine, for N² grids (the unit square, the central ball
+f = 1 on B((0.5, 0.5), 0.1), a heap-shaped state u = max(0, 0.3 − |x − c|) + noise, v > 0):
 
-* a STREAM-like triad a = b + s·c (parallel, numba, 2·10⁷ doubles) gives the
-  bandwidth B; the kernel moves at least 41 bytes per node update (reads u, v, f
-  as doubles and the mask as a byte, writes u and v), so B/41 node updates per
-  second is its memory-bandwidth bound;
-* node updates per second of the compiled step and of the numpy twin on 201² and
-  1001² grids, in a state of a real run;
-* the wall time of the whole run to the similarity criterion on the 201² unit
-  square with the central ball f = 1 on B((0.5, 0.5), 0.1), with the compiled
-  kernel and with the numpy twin (a plain numpy explicit scheme) in the same loop.
+* the **same-streams stencil**: a compiled loop that reads u (five points), v (five
+  points), f and the mask and writes u and v — the same arrays, footprint and access
+  pattern as a step, with a trivial update; its node updates per second on one thread
+  and on numba's default threads are the honest ceiling of the step at that size
+  (201² and 1001² sit in the caches, 2001² does not);
+* a STREAM-like **triad** a = b + s·c on 2·10⁷ doubles (parallel): main-memory bandwidth B;
+  B / 41 bytes per node update is the bound of a step whose arrays come from memory;
+* the **kernel** on one thread, on the default threads, and **end to end** — the grid
+  stepper's step, as the loop calls it, Python side and thread policy included — each as
+  node updates per second and as a share of the stencil on the same threads (end to end:
+  of the better of the two stencils);
+* with ``--numpy``, the numpy twin on the same states (the plain numpy explicit scheme).
 
-Targets: the compiled kernel at ≥ 60 % of the bandwidth bound at 1001², and ≥ 10× the
-numpy scheme to similarity. Expected run time: about 2 minutes.
+Then it runs :mod:`bench_threads` (the run to similarity on 201², threads 1 against the
+default, idle and beside a busy process). Target: end to end at 1001² ≥ 55 % of the
+same-streams ceiling. Expected run time: about 3 minutes on 2 cores.
 """
 
+import argparse
+import os
 import time
 
 import numba
 import numpy as np
 
 import siloheap as sh
-from siloheap.solvers.trackers import Tracker
+from siloheap.solvers import kernels
+from siloheap.solvers.threads import ThreadPolicy
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8
 TRIAD_SIZE = 20_000_000
+SIZES = (201, 501, 1001, 2001)
 
 
 @numba.njit(parallel=True)
@@ -50,6 +59,29 @@ def triad_bandwidth(repeats=20):
     return 24 * TRIAD_SIZE / best
 
 
+@numba.njit(inline="always")
+def _stream_row(j, u, v, f, mask, s, u_out, v_out):
+    ny, nx = u.shape
+    jn = min(j + 1, ny - 1)
+    js = max(j - 1, 0)
+    for i in range(1, nx - 1):
+        m = mask[j, i] & mask[j, i + 1] & mask[j, i - 1] & mask[jn, i] & mask[js, i]
+        u_out[j, i] = u[j, i] + s * m * (u[j, i + 1] + u[j, i - 1] + u[jn, i] + u[js, i] - 4.0 * u[j, i])
+        v_out[j, i] = v[j, i] + s * (f[j, i] + v[j, i + 1] + v[j, i - 1] + v[jn, i] + v[js, i] - 4.0 * v[j, i])
+
+
+@numba.njit
+def _streams_serial(u, v, f, mask, s, u_out, v_out):
+    for j in range(u.shape[0]):
+        _stream_row(j, u, v, f, mask, s, u_out, v_out)
+
+
+@numba.njit(parallel=True)
+def _streams_parallel(u, v, f, mask, s, u_out, v_out):
+    for j in numba.prange(u.shape[0]):
+        _stream_row(j, u, v, f, mask, s, u_out, v_out)
+
+
 def square_case(n, **options):
     return sh.Case(
         silo=sh.Rectangle((1.0, 1.0)),
@@ -59,62 +91,95 @@ def square_case(n, **options):
     )
 
 
-def running_state(case, t):
-    """The state of the case's run at time t (a heap with slopes and a rolling layer)."""
-    keep = {}
+def heap_state(stepper, seed=0):
+    """A heap-shaped state: a cone of slope 1 < α around the source, a thin rolling layer."""
+    rng = np.random.default_rng(seed)
+    ny, nx = stepper.shape
+    y, x = np.mgrid[0:ny, 0:nx] / (max(nx, ny) - 1)
+    r = np.hypot(x - 0.5, y - 0.5)
+    u = (np.maximum(0.3 - r, 0.0) + 1e-3 * rng.random((ny, nx))) * stepper.grid.mask
+    v = (0.01 + 1e-3 * rng.random((ny, nx))) * stepper.grid.mask
+    return u, v
 
-    class Keep(Tracker):
-        def handle(self, evolution, state):
-            keep["state"] = state
 
-    sh.evolve(case, case.evolution.replace(t_max=t), trackers=[Keep()])
-    return keep["state"]
-
-
-def kernel_rate(evolution, state, seconds=2.0):
-    """Node updates per second of repeated steps from the state (best of batches)."""
-    stepper = evolution.stepper
-    u, v = state.u.copy(), state.v.copy()
-    u1, v1 = np.empty_like(u), np.empty_like(v)
-    dt = evolution.options.safety / state.rate
-    stepper.step(u, v, 0.0, dt, u1, v1)
+def best_rate(call, nodes, seconds):
+    """Node updates per second of call() (the best of batches, ``seconds`` in all)."""
+    call()
     best, spent, batch = np.inf, 0.0, 1
     while spent < seconds:
         start = time.perf_counter()
         for _ in range(batch):
-            stepper.step(u, v, 0.0, dt, u1, v1)
+            call()
         elapsed = time.perf_counter() - start
         spent += elapsed
         best = min(best, elapsed / batch)
         batch = min(2 * batch, 64)
-    return stepper.n_active / best
+    return nodes / best
+
+
+def measure(n, seconds, numpy_twin=False):
+    """The rates of one size: stencils, kernel serial/parallel, the stepper's step."""
+    case = square_case(n)
+    stepper = sh.Evolution(case).stepper
+    u, v = heap_state(stepper)
+    u1, v1 = np.empty_like(u), np.empty_like(v)
+    f, _ = stepper.sources.at(0.0)
+    mask = stepper._mask
+    dt = 0.4 / stepper.stability_rate(stepper.step(u, v, 0.0, 0.0, u1, v1)[0])
+    stepper._params[kernels.DT] = dt
+    args = (u, v, f, mask, stepper._inv_ext[0], stepper._inv_ext[1], stepper._params, u1, v1, stepper._stats)
+    spans = kernels.open_spans(mask)
+    pool = numba.get_num_threads()
+    nodes = u.size
+    out = {
+        "n": n,
+        "MB": sum(a.nbytes for a in (u, v, f, mask, u1, v1)) / 1e6,
+        "streams 1": best_rate(lambda: _streams_serial(u, v, f, mask, 0.1, u1, v1), nodes, seconds),
+        f"streams {pool}": best_rate(lambda: _streams_parallel(u, v, f, mask, 0.1, u1, v1), nodes, seconds),
+        "kernel 1": best_rate(lambda: kernels.step_serial(*args, spans), nodes, seconds),
+        f"kernel {pool}": best_rate(lambda: kernels.step_parallel(pool, *args, spans), nodes, seconds),
+    }
+    stepper.policy = ThreadPolicy(kernels.worth_threads(stepper.shape))  # a fresh automatic policy
+    out["step auto"] = best_rate(lambda: stepper.step(u, v, 0.0, dt, u1, v1), nodes, seconds)
+    out["auto threads"] = stepper.policy.threads
+    if numpy_twin:
+        out["numpy"] = best_rate(lambda: kernels.step_numpy(*args), nodes, seconds)
+    return out
 
 
 def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
+    parser.add_argument("--seconds", type=float, default=2.0, help="timing per measurement")
+    parser.add_argument("--numpy", action="store_true", help="also time the numpy twin")
+    parser.add_argument("--kernel-only", action="store_true", help="skip the runs of bench_threads")
+    args = parser.parse_args()
+    pool = numba.get_num_threads()
+    print(f"numba threads: {pool}, cores of this process: {len(os.sched_getaffinity(0))}, "
+          f"load average: {os.getloadavg()[0]:.2f}")  # fmt: skip
     bandwidth = triad_bandwidth()
     bound = bandwidth / BYTES_PER_UPDATE
-    print(f"threads: {numba.get_num_threads()}")
-    print(
-        f"triad bandwidth: {bandwidth / 1e9:.2f} GB/s -> bound {bound:.3e} node-updates/s at {BYTES_PER_UPDATE} B each"
-    )
-    for n in (201, 1001):
-        case = square_case(n)
-        evolution = sh.Evolution(case)
-        state = running_state(case, 0.5 if n > 500 else 2.0)
-        fast = kernel_rate(evolution, state)
-        slow = kernel_rate(sh.Evolution(case, case.evolution.replace(backend="numpy")), state, seconds=3.0)
-        print(
-            f"{n}²: numba {fast:.3e} node-updates/s = {fast / bound:.0%} of the bound; "
-            f"numpy twin {slow:.3e}; ratio {fast / slow:.1f}"
+    print(f"triad: {bandwidth / 1e9:.2f} GB/s -> {bound:.3e} node-updates/s at {BYTES_PER_UPDATE} B each")
+    head = f"{'N²':>6} {'MB':>6} | {'streams 1':>9} {'kernel 1':>9} {'%':>4} | {f'streams {pool}':>9} "
+    head += f"{f'kernel {pool}':>9} {'%':>4} | {'step':>9} {'thr':>3} {'% best':>6} {'% triad':>7}"
+    print(head + (f" | {'numpy':>9} {'x':>5}" if args.numpy else ""))
+    for n in args.sizes:
+        r = measure(n, args.seconds, args.numpy)
+        ceiling = max(r["streams 1"], r[f"streams {pool}"])
+        line = (
+            f"{n:>6} {r['MB']:>6.1f} | {r['streams 1']:>9.3e} {r['kernel 1']:>9.3e} "
+            f"{r['kernel 1'] / r['streams 1']:>4.0%} | {r[f'streams {pool}']:>9.3e} {r[f'kernel {pool}']:>9.3e} "
+            f"{r[f'kernel {pool}'] / r[f'streams {pool}']:>4.0%} | {r['step auto']:>9.3e} {r['auto threads']:>3} "
+            f"{r['step auto'] / ceiling:>6.0%} {r['step auto'] / bound:>7.0%}"
         )
-    case = square_case(201)
-    timings = {}
-    for backend in ("numba", "numpy"):
-        start = time.perf_counter()
-        run = sh.evolve(case, case.evolution.replace(backend=backend))
-        timings[backend] = time.perf_counter() - start
-        print(f"201² to similarity ({backend}): t = {run.t:.2f}, {run.steps} steps, {timings[backend]:.1f} s")
-    print(f"speed-up to similarity: {timings['numpy'] / timings['numba']:.1f}x (target ≥ 10x)")
+        if args.numpy:
+            line += f" | {r['numpy']:>9.3e} {r['step auto'] / r['numpy']:>5.1f}"
+        print(line, flush=True)
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    if not args.kernel_only:
+        import bench_threads
+
+        bench_threads.main([])
 
 
 if __name__ == "__main__":

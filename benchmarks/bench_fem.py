@@ -1,12 +1,15 @@
-"""Benchmark of the finite-element similarity solve on a disk, from 10⁴ to 10⁶ nodes.
+"""Benchmark of the paper's finite-element similarity solve on a disk, from 10⁴ to 10⁶ nodes.
 
     python benchmarks/bench_fem.py [--max-nodes 1e6]
 
 Each size runs in a fresh process, end to end as a user runs it — mesh, load, the two
 Neumann solves, the .npz output — and reports its wall time, the time of each stage
 and the peak memory (resident set) of the process. The growth exponent of time and
-memory is the least-squares slope in log-log. Target: the 10⁶-node disk in under
-30 s on 2 cores. Expected run time: about a minute.
+memory is the least-squares slope in log-log. Then the same process solves again on
+the same silo and h with another source (a repeated solve: the mesh, the Laplacian and
+its AMG hierarchy come from the cache of :mod:`siloheap.solvers.fem`) and reports that
+solve's stages. Target: the 10⁶-node disk in under 30 s on 2 cores. Expected run
+time: about two minutes.
 """
 
 import argparse
@@ -24,17 +27,22 @@ CHILD = r"""
 import json, resource, sys, time
 start = time.perf_counter()
 import siloheap as sh
+from siloheap.solvers.fem import solve_similarity
 h, out = float(sys.argv[1]), sys.argv[2]
 case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 1.0)], h=h)
-result = sh.similarity(case, "fe")
+result = solve_similarity(case)
 clock = time.perf_counter()
 result.save(out)
 timings = dict(result.meta["timings"], save=time.perf_counter() - clock)
+seconds = time.perf_counter() - start
+clock = time.perf_counter()
+again = solve_similarity(case.replace(source=[sh.Ball([0.2, 0.1], 0.2, 2.0)]))
 print(json.dumps({
     "nodes": result.meta["nodes"],
-    "seconds": time.perf_counter() - start,
+    "seconds": seconds,
     "timings": timings,
     "solver": result.meta["solver"],
+    "again": dict(again.meta["timings"], total=time.perf_counter() - clock),
     "rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
 }))
 """
@@ -57,15 +65,19 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as workdir:
         run(1e3, workdir)  # warm the file cache and the compiled kernels
-        columns = ("nodes", "total s", "mesh", "load", "psi", "u", "save", "AMG it", "peak GB")
-        print(" ".join(f"{c:>{w}}" for c, w in zip(columns, (9, 8, 6, 6, 6, 6, 6, 7, 8))))
+        columns = ("nodes", "total s", "mesh", "load", "psi", "u", "save", "AMG it", "peak GB", "| again", "mesh",
+                   "load", "psi", "u")  # fmt: skip
+        print(" ".join(f"{c:>{w}}" for c, w in zip(columns, (9, 8, 6, 6, 6, 6, 6, 7, 8, 8, 6, 6, 6, 6))))
         for n in sizes:
             r = run(n, workdir)
             t = r["timings"]
             iterations = "/".join(str(s.get("iterations", "-")) for s in r["solver"].values())
+            a = r["again"]
             print(
                 f"{r['nodes']:>9d} {r['seconds']:>8.2f} {t['mesh']:>6.2f} {t['load']:>6.2f} {t['psi']:>6.2f} "
-                f"{t['u']:>6.2f} {t['save']:>6.2f} {iterations:>7} {r['rss_gb']:>8.3f}"
+                f"{t['u']:>6.2f} {t['save']:>6.2f} {iterations:>7} {r['rss_gb']:>8.3f} | {a['total']:>6.2f} "
+                f"{a['mesh']:>6.2f} {a['load']:>6.2f} {a['psi']:>6.2f} {a['u']:>6.2f}",
+                flush=True,
             )
             rows.append(r)
     nodes = np.array([r["nodes"] for r in rows], dtype=float)

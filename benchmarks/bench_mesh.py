@@ -115,9 +115,7 @@ def mesh_rates(dual, seconds):
         ("serial", mesh_kernels._step_serial, time.thread_time),
         ("threads", mesh_kernels._step_parallel, time.perf_counter),
     ):
-        out[label] = rate(
-            lambda k=kernel: k(u, v, f, arrays, ALPHA, BETA, GAMMA, DT, u1, v1, stats), n, seconds, clock
-        )
+        out[label] = rate(lambda k=kernel: k(u, v, f, arrays, ALPHA, BETA, GAMMA, DT, u1, v1, stats), n, seconds, clock)
     streams = {}
     for label, kernel, clock in (
         ("serial", same_streams_serial, time.thread_time),
@@ -169,7 +167,9 @@ def main():
         rank[order] = np.arange(len(order))
         sorted_dual = DualMesh(dual.points[order], rank[dual.cells])
         slots = len(dual.slot_node) / dual.n_nodes
-        print(f"-- {dual.n_nodes} mesh nodes (h = {h:.4g}, {slots:.2f} slots a node; mesh + dual built in {built:.1f} s)")
+        print(
+            f"-- {dual.n_nodes} mesh nodes (h = {h:.4g}, {slots:.2f} slots a node; mesh + dual built in {built:.1f} s)"
+        )
         mesh_out, streams = mesh_rates(dual, args.seconds)
         sorted_out, sorted_streams = mesh_rates(sorted_dual, args.seconds)
         grid, grid_out = grid_rates(dual.n_nodes, args.seconds)

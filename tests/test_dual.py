@@ -158,8 +158,8 @@ def _sector_angles(dual):
 
 
 def test_sectors_tile_the_angle_around_each_node(triangle_mesh):
-    """Each node's sectors are its triangles' angles, merged across T = 0 edges: they add up to 2π at an interior node and to the wall's interior angle at a wall node,
-    and the cosines stored are theirs."""
+    """Each node's sectors are its triangles' angles, merged across T = 0 edges: they add up to 2π at
+    an interior node and to the wall's interior angle at a wall node, and the cosines stored are theirs."""
     mesh, dual = triangle_mesh
     owner, angle = _sector_angles(dual)
     assert angle.min() > 0 and angle.max() < np.pi

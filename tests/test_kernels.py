@@ -1,4 +1,5 @@
-"""The compiled step equals its numpy twin on random states, for every variant, in 1D and 2D."""
+"""The compiled step equals its numpy twin on random states, for every variant, in 1D and 2D,
+serial and parallel, with the open spans given or computed; the spans are what they claim."""
 
 import numpy as np
 import pytest
@@ -50,6 +51,86 @@ def test_numba_equals_numpy(shape, masked, transport, slope):
     # Inactive nodes are left untouched.
     inactive = mask == 0
     assert np.all(u1[inactive] == u[inactive]) and np.all(v1[inactive] == v[inactive])
+
+
+def _annulus_mask(shape):
+    """An annulus: rows through the hole have two open runs (their span is empty)."""
+    ny, nx = shape
+    y, x = np.mgrid[0:ny, 0:nx]
+    r = np.hypot((x - nx / 2) / nx, (y - ny / 2) / ny)
+    return ((r < 0.48) & (r > 0.2)).astype(np.uint8)
+
+
+def _open_spans_numpy(mask):
+    """Reference: [start, stop) of the columns whose node and four neighbours are active,
+    empty (Nx − 1, Nx − 1) on the first and last rows and where those columns are not contiguous."""
+    ny, nx = mask.shape
+    spans = np.full((ny, 2), nx - 1)
+    m = mask.astype(bool)
+    for j in range(1, ny - 1):
+        i = np.arange(1, nx - 1)
+        open_ = m[j, i] & m[j, i - 1] & m[j, i + 1] & m[j + 1, i] & m[j - 1, i]
+        cols = i[open_]
+        if len(cols) and cols[-1] - cols[0] + 1 == len(cols):
+            spans[j] = cols[0], cols[-1] + 1
+    return spans
+
+
+@pytest.mark.parametrize("shape", [(5, 2), (6, 3), (40, 50), (64, 47)])
+@pytest.mark.parametrize("kind", ["full", "disk", "annulus", "random"])
+def test_open_spans(shape, kind):
+    u, v, f, mask, iex, iey = _random_state(shape, seed=1, masked=kind == "disk")
+    if kind == "annulus":
+        mask = _annulus_mask(shape)
+    elif kind == "random":
+        mask = (np.random.default_rng(2).random(shape) > 0.1).astype(np.uint8)
+    np.testing.assert_array_equal(kernels.open_spans(mask), _open_spans_numpy(mask))
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (1, 3), (3, 2), (4, 3), (130, 140)])
+@pytest.mark.parametrize("kind", ["full", "disk", "annulus", "empty rows"])
+@pytest.mark.parametrize("transport", range(len(kernels.TRANSPORTS)))
+def test_serial_and_parallel_with_spans_equal_numpy(shape, kind, transport):
+    """Both compiled kernels with the stepper's precomputed spans, on thin grids, holes and
+    rows without an active node (their minima are +inf and maxima −inf, as numpy's)."""
+    u, v, f, mask, iex, iey = _random_state(shape, seed=11, masked=kind == "disk")
+    if kind == "annulus" and shape[0] > 1:
+        mask = _annulus_mask(shape)
+    elif kind == "empty rows":
+        mask = mask.copy()
+        mask[: shape[0] // 3] = 0
+    u, v, f = (np.where(mask, a, 0.0) for a in (u, v, f))
+    params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, 0)
+    outs = []
+    runs = (
+        kernels.step_numpy,
+        lambda *a: kernels.step_serial(*a, kernels.open_spans(mask)),
+        lambda *a: kernels.step_parallel(2, *a, kernels.open_spans(mask)),
+    )
+    for step in runs:
+        u_out, v_out = np.full(shape, np.nan), np.full(shape, np.nan)
+        stats = np.full((shape[0] + 1, kernels.N_STATS), np.nan)
+        step(u, v, f, mask, iex, iey, params, u_out, v_out, stats)
+        outs.append((u_out, v_out, stats))
+    for out in outs[1:]:
+        for a, b in zip(out, outs[0]):
+            np.testing.assert_allclose(a, b, rtol=ROUNDOFF, atol=ROUNDOFF)
+
+
+def test_non_finite_values_are_reported():
+    """A NaN in v or an infinite source makes NOT_FINITE 1 in the row and the grid, as in numpy."""
+    shape = (40, 50)
+    u, v, f, mask, iex, iey = _random_state(shape, seed=4, masked=False)
+    params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3)
+    for j, i, array, value in ((20, 25, v, np.nan), (0, 0, f, np.inf), (39, 30, u, np.nan)):
+        bad = {"u": u.copy(), "v": v.copy(), "f": f.copy()}
+        name = "u" if array is u else "v" if array is v else "f"
+        bad[name][j, i] = value
+        for step in (kernels.step_numpy, kernels.numba_step(shape)):
+            stats = np.empty((shape[0] + 1, kernels.N_STATS))
+            step(bad["u"], bad["v"], bad["f"], mask, iex, iey, params, np.empty(shape), np.empty(shape), stats)
+            assert stats[-1, kernels.NOT_FINITE] == 1.0 and stats[j, kernels.NOT_FINITE] == 1.0
+            assert stats[(j + 10) % shape[0], kernels.NOT_FINITE] == 0.0
 
 
 def test_parallel_kernel_is_used_on_large_grids():

@@ -52,6 +52,9 @@ from typing import NamedTuple
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic, overload
 
 from .options import SLOPES, TRANSPORTS
 
@@ -65,6 +68,11 @@ __all__ = [
     "step_parameters",
     "step_numpy",
     "numba_step",
+    "worth_threads",
+    "open_spans",
+    "step_serial",
+    "step_parallel",
+    "PARALLEL_MIN_NODES",
     "stability_rate",
 ]
 
@@ -274,12 +282,40 @@ CHUNKS = 16
 FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
 
 
+def worth_threads(shape):
+    """Whether a grid of this shape is worth a parallel step (2D, ≥ PARALLEL_MIN_NODES nodes)."""
+    return shape[0] * shape[1] >= PARALLEL_MIN_NODES and shape[0] > 1
+
+
 def numba_step(shape):
     """The compiled twin of :func:`step_numpy` for a grid of this shape (same signature).
 
-    Parallel over rows for large grids, serial for small ones (1D grids included).
+    Parallel over rows for large grids, serial for small ones (1D grids included). The
+    grid stepper chooses between the two at every step instead
+    (:mod:`siloheap.solvers.threads`); both compute the same numbers bit for bit.
     """
-    return _step_parallel if shape[0] * shape[1] >= PARALLEL_MIN_NODES and shape[0] > 1 else _step_serial
+    return _step_parallel if worth_threads(shape) else _step_serial
+
+
+def step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans):
+    """The compiled step on the calling thread (``spans`` from :func:`open_spans`)."""
+    _step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
+
+
+def step_parallel(threads, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans):
+    """The compiled step on ``threads`` threads of numba's pool (at most ``NUMBA_NUM_THREADS``).
+
+    The pool's thread count of the calling thread is restored afterwards.
+    """
+    previous = numba.get_num_threads()
+    if previous == threads:
+        _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
+        return
+    numba.set_num_threads(threads)
+    try:
+        _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
+    finally:
+        numba.set_num_threads(previous)
 
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -333,10 +369,32 @@ def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamm
 
 
 _LOW_BITS = np.int64(0x7FFFFFFFFFFFFFFF)
-_INT_MIN = np.int64(-0x8000000000000000)
 _NEG_INF_BITS = np.array(-np.inf).view(np.int64)[()]
-#: The order key of −∞: the start of every maximum (an empty row's maximum is −∞).
-_KEY_NEG_INF = np.int64(_NEG_INF_BITS ^ ((_NEG_INF_BITS >> 63) & _LOW_BITS))
+_POS_INF_BITS = np.array(np.inf).view(np.int64)[()]
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The bits of a double as an int64 (a plain bit cast, free in SIMD code)."""
+    if not (isinstance(x, types.Float) and x.bitwidth == 64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(x), codegen
+
+
+@intrinsic
+def _double(typingctx, x):
+    """The double whose bits an int64 holds (the inverse of :func:`_bits`)."""
+    if not (isinstance(x, types.Integer) and x.bitwidth == 64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(x), codegen
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -344,79 +402,137 @@ def _order_key(bits):
     """An int64 that orders like the double whose bits it is (an involution).
 
     Positive doubles already order like their bits; flipping the 63 low bits of the
-    negative ones reverses theirs. The compiler vectorises integer maxima, not
-    floating-point ones.
+    negative ones reverses theirs. The compiler vectorises integer minima and maxima,
+    not floating-point ones that must keep NaN.
     """
     return bits ^ ((bits >> 63) & _LOW_BITS)
 
 
-@numba.njit(fastmath=FASTMATH, error_model="numpy")
-def _maximum(values, n):
-    """max(values[:n]) through integer keys (vectorised); overwrites values[0]."""
-    keys = values.view(np.int64)
-    best = _KEY_NEG_INF
-    for i in range(n):
-        key = _order_key(keys[i])
-        best = key if key > best else best
-    keys[0] = _order_key(best)
-    return values[0]
+#: The order keys of −∞ and +∞: the start of every maximum and minimum (an empty
+#: row's maximum is −∞, its minimum +∞).
+_KEY_NEG_INF = np.int64(_NEG_INF_BITS ^ ((_NEG_INF_BITS >> 63) & _LOW_BITS))
+_KEY_POS_INF = np.int64(_POS_INF_BITS)
 
 
-@numba.njit(fastmath=FASTMATH, error_model="numpy")
-def _extremes(values, mask, scratch):
-    """(min, max) of values over the nodes where mask ≠ 0, through integer keys."""
-    keys = values.view(np.int64)
-    low, high = _KEY_NEG_INF, _KEY_NEG_INF
-    for i in range(values.size):
-        key = _order_key(keys[i])
-        active = mask[i] != 0
-        high = key if active and key > high else high
-        flipped = _order_key(keys[i] ^ _INT_MIN)  # the key of −value
-        low = flipped if active and flipped > low else low
-    out = scratch.view(np.int64)
-    out[0] = _order_key(low)
-    out[1] = _order_key(high)
-    return -scratch[0], scratch[1]
+_EXPONENT_BITS = np.int64(0x7FF0000000000000)
 
 
-@numba.njit(fastmath=FASTMATH, error_model="numpy")
-def _row_conservative(
-    j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-    u_out, v_out, stats, s_rate, s_du,
-):  # fmt: skip
-    """Update row j with the conservative transport and write its statistics to stats[j].
+@numba.njit(inline="always", error_model="numpy")
+def _finite(x):
+    """Whether a double is finite, from its exponent bits.
 
-    The interior columns run in one branch-free loop that the compiler vectorises;
-    the two end columns go through :func:`_edge`. The min/max statistics go through
-    two scratch rows of length Nx — the rate (0 at inactive nodes) and δu of each
-    node — and the new row of v, whose extremes over the active nodes a second,
-    integer-keyed pass takes. (Separate 1D arrays: the compiler vectorises none of
-    this through 2D ones.)
+    (np.isfinite, measured, returned True for a NaN sum inside the fast-math row
+    function, which then missed a blow-up; integer bits leave the compiler nothing to
+    assume.)
     """
-    ny, nx = u.shape
-    jn = min(j + 1, ny - 1)
-    js = max(j - 1, 0)
-    hn = 1.0 if j < ny - 1 else 0.0
-    hs = 1.0 if j > 0 else 0.0
-    iey = inv_ext_y[j]
+    return (_bits(x) & _EXPONENT_BITS) != _EXPONENT_BITS
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _imax(a, b):
+    return a if a > b else b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _imin(a, b):
+    return a if a < b else b
+
+
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _row_extremes(rate, du, v, mask, n, stats):
+    """The extremes of one row into stats: max rate, min/max δu and v over the active nodes.
+
+    One pass over the row's scratch values (in cache), through the integer order keys
+    of the values (:func:`_order_key`), which the compiler vectorises.
+    """
+    rate_bits = np.int64(0)  # rates are ≥ 0 (0 at inactive nodes): their bits order like them
+    du_low, du_high = _KEY_POS_INF, _KEY_NEG_INF
+    v_low, v_high = _KEY_POS_INF, _KEY_NEG_INF
+    for i in range(n):
+        active = mask[i] != 0
+        rate_bits = _imax(rate_bits, _bits(rate[i]))
+        key = _order_key(_bits(du[i]))
+        du_low = _imin(du_low, key if active else _KEY_POS_INF)
+        du_high = _imax(du_high, key if active else _KEY_NEG_INF)
+        key = _order_key(_bits(v[i]))
+        v_low = _imin(v_low, key if active else _KEY_POS_INF)
+        v_high = _imax(v_high, key if active else _KEY_NEG_INF)
+    stats[OUTFLOW_MAX] = _double(rate_bits)
+    stats[DU_MIN] = _double(_order_key(du_low))
+    stats[DU_MAX] = _double(_order_key(du_high))
+    stats[V_MIN] = _double(_order_key(v_low))
+    stats[V_MAX] = _double(_order_key(v_high))
+
+
+@numba.njit(error_model="numpy")
+def _open_span(mask, j, jn, js):
+    """Columns [start, stop) of row j whose nodes and four neighbours are all active.
+
+    The span runs from the first such column to the last; if a column between them is
+    not open (a row across a hole) the span is empty, (Nx − 1, Nx − 1). Its nodes need
+    no mask: the step there is the masked one with every face open.
+    """
+    nx = mask.shape[1]
+    row, north, south = mask[j], mask[jn], mask[js]
+    start = 1
+    while start < nx - 1 and not (row[start - 1] & row[start] & row[start + 1] & north[start] & south[start]):
+        start += 1
+    stop = nx - 1
+    while stop > start and not (row[stop - 2] & row[stop - 1] & row[stop] & north[stop - 1] & south[stop - 1]):
+        stop -= 1
+    closed = 0
+    first = max(start, 1)  # i ≥ 1 known to the compiler: SIMD byte operations
+    for k in range(max(stop - first, 0)):
+        i = first + k
+        closed |= (row[i - 1] & row[i] & row[i + 1] & north[i] & south[i]) ^ 1
+    return (start, stop) if closed == 0 else (nx - 1, nx - 1)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def open_spans(mask):
+    """The open span of each row: columns whose node and four neighbours are active.
+
+    Parameters
+    ----------
+    mask : ndarray of uint8, shape (Ny, Nx)
+        Active nodes (0 or 1).
+
+    Returns
+    -------
+    ndarray of int64, shape (Ny, 2)
+        [start, stop) per row; empty, (Nx − 1, Nx − 1), on the first and last rows,
+        on 1D grids and where a row's open columns are not contiguous.
+    """
+    ny, nx = mask.shape
+    spans = np.full((ny, 2), max(nx - 1, 0), dtype=np.int64)
+    for j in range(1, ny - 1):
+        spans[j, 0], spans[j, 1] = _open_span(mask, j, j + 1, j - 1)
+    return spans
+
+
+def _spans_of(mask, spans):
+    """The open spans passed to a kernel, or those of the mask when none were."""
+
+
+@overload(_spans_of)
+def _spans_of_overload(mask, spans):
+    if isinstance(spans, (types.NoneType, types.Omitted)):
+        return lambda mask, spans: open_spans(mask)
+    return lambda mask, spans: spans
+
+
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _masked_columns(
+    i0, i1, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    u_out, v_out, s_rate, s_du,
+):  # fmt: skip
+    """Columns [i0, i1) of row j (interior ones), walls from the mask; returns Σ δu, Σ δu·ext_x, Σ (u + v)."""
     du_sum = 0.0
     du_vol = 0.0
     check = 0.0
-    for i in (0, nx - 1):
-        m = float(mask[j, i])
-        u_new, v_new, rate, du = _edge(
-            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
-        )
-        du *= m
-        v_new = v[j, i] + m * (v_new - v[j, i])
-        u_out[j, i] = u[j, i] + du
-        v_out[j, i] = v_new
-        s_rate[i] = rate * m
-        s_du[i] = du
-        du_sum += du
-        du_vol += du * ext_x[i]
-        check += u_out[j, i] + v_new
-    for i in range(1, nx - 1):
+    first = max(i0, 1)  # i ≥ 1 known to the compiler: no negative-index wraparound, SIMD
+    for k in range(max(i1 - first, 0)):
+        i = first + k
         m = float(mask[j, i])
         oe = m * mask[j, i + 1]
         ow = m * mask[j, i - 1]
@@ -437,12 +553,101 @@ def _row_conservative(
         du_sum += du
         du_vol += du * ext_x[i]
         check += u_new * m + v_new
-    stats[j, OUTFLOW_MAX] = _maximum(s_rate, nx)
-    stats[j, DU_MIN], stats[j, DU_MAX] = _extremes(s_du, mask[j], s_du)
+    return du_sum, du_vol, check
+
+
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _open_columns(
+    i0, i1, j, jn, js, iey, u, v, f, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    u_out, v_out, s_rate, s_du,
+):  # fmt: skip
+    """Columns [i0, i1) of row j where the node and its four neighbours are active (no mask)."""
+    du_sum = 0.0
+    du_vol = 0.0
+    check = 0.0
+    first = max(i0, 1)  # i ≥ 1 known to the compiler: no negative-index wraparound, SIMD
+    for k in range(max(i1 - first, 0)):
+        i = first + k
+        uc = u[j, i]
+        vc = v[j, i]
+        u_new, v_new, rate, du = _node(
+            uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
+            1.0, 1.0, 1.0, 1.0, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+        )  # fmt: skip
+        u_out[j, i] = u_new
+        v_out[j, i] = v_new
+        s_rate[i] = rate
+        s_du[i] = du
+        du_sum += du
+        du_vol += du * ext_x[i]
+        check += u_new + v_new
+    return du_sum, du_vol, check
+
+
+@numba.njit(fastmath=FASTMATH, error_model="numpy")
+def _row_conservative(
+    j, start, stop, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    u_out, v_out, stats, s_rate, s_du,
+):  # fmt: skip
+    """Update row j with the conservative transport and write its statistics to stats[j].
+
+    The interior columns run in branch-free loops that the compiler vectorises, the
+    sums included: the open span [start, stop) of the row (:func:`open_spans`) without
+    a mask, the columns on either side of it with one (walls); the two end columns go
+    through :func:`_edge`. The extremes go
+    through two scratch rows of length Nx — the rate (0 at inactive nodes) and δu of
+    each node — and the new row of v, in one more pass (:func:`_row_extremes`; the
+    compiler vectorises neither those reductions inside the main loop nor any of this
+    through 2D arrays).
+    """
+    ny, nx = u.shape
+    jn = min(j + 1, ny - 1)
+    js = max(j - 1, 0)
+    hn = 1.0 if j < ny - 1 else 0.0
+    hs = 1.0 if j > 0 else 0.0
+    iey = inv_ext_y[j]
+    du_sum = 0.0
+    du_vol = 0.0
+    check = 0.0
+    for i in range(0, nx, max(nx - 1, 1)):  # the two end columns (one if Nx = 1)
+        m = float(mask[j, i])
+        u_new, v_new, rate, du = _edge(
+            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
+        )
+        du *= m
+        v_new = v[j, i] + m * (v_new - v[j, i])
+        u_out[j, i] = u[j, i] + du
+        v_out[j, i] = v_new
+        s_rate[i] = rate * m
+        s_du[i] = du
+        du_sum += du
+        du_vol += du * ext_x[i]
+        check += u_out[j, i] + v_new
+    sums = _masked_columns(
+        1, start, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt,
+        maxabs, u_out, v_out, s_rate, s_du,
+    )  # fmt: skip
+    du_sum += sums[0]
+    du_vol += sums[1]
+    check += sums[2]
+    sums = _open_columns(
+        start, stop, j, jn, js, iey, u, v, f, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt,
+        maxabs, u_out, v_out, s_rate, s_du,
+    )  # fmt: skip
+    du_sum += sums[0]
+    du_vol += sums[1]
+    check += sums[2]
+    sums = _masked_columns(
+        stop, nx - 1, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma,
+        dt, maxabs, u_out, v_out, s_rate, s_du,
+    )  # fmt: skip
+    du_sum += sums[0]
+    du_vol += sums[1]
+    check += sums[2]
+    _row_extremes(s_rate, s_du, v_out[j], mask[j], nx, stats[j])
     stats[j, DU_SUM] = du_sum
-    stats[j, V_MIN], stats[j, V_MAX] = _extremes(v_out[j], mask[j], s_rate)
     # A NaN or an infinity anywhere in the row makes the sum non-finite.
-    stats[j, NOT_FINITE] = 0.0 if np.isfinite(check) else 1.0
+    stats[j, NOT_FINITE] = 0.0 if _finite(check) else 1.0
     stats[j, DU_VOLUME] = du_vol / iey
 
 
@@ -542,7 +747,7 @@ def _row_node(
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans):
     nx = u.shape[1]
     inv_hx, inv_hy = params[INV_HX], params[INV_HY]
     alpha, beta, gamma, dt = params[ALPHA], params[BETA], params[GAMMA], params[DT]
@@ -552,8 +757,8 @@ def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out
         s_rate, s_du = np.empty(nx), np.empty(nx)
         for j in range(start, stop):
             _row_conservative(
-                j, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-                u_out, v_out, stats, s_rate, s_du,
+                j, spans[j, 0], spans[j, 1], u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy,
+                alpha, beta, gamma, dt, maxabs, u_out, v_out, stats, s_rate, s_du,
             )  # fmt: skip
     else:
         for j in range(start, stop):
@@ -564,16 +769,17 @@ def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+def _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans=None):
     ny = u.shape[0]
     chunks = min(ny, CHUNKS)
+    given = _spans_of(mask, spans)
     for c in numba.prange(chunks):
         start, stop = c * ny // chunks, (c + 1) * ny // chunks
-        _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
+        _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, given)
     _reduce_rows(stats)
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
-    _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
+def _step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans=None):
+    _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, _spans_of(mask, spans))
     _reduce_rows(stats)

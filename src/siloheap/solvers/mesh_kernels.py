@@ -304,7 +304,9 @@ def _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
     chunks = min(n, CHUNKS)
     partial = np.empty((chunks, stats.size))
     for c in numba.prange(chunks):
-        _nodes(c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c])
+        _nodes(
+            c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c]
+        )
     _reduce(partial, stats)
 
 

@@ -123,14 +123,29 @@ class GridSources:
 class GridStepper(Stepper):
     """The upwind scheme on the masked Cartesian grid of a case (docs/method.md §5).
 
+    With the compiled backend each step runs serial or parallel as
+    :class:`~siloheap.solvers.threads.ThreadPolicy` chooses: from the work (grids below
+    :data:`~siloheap.solvers.kernels.PARALLEL_MIN_NODES` nodes and 1D grids run
+    serial), the cores free to this process and the measured time of each; the
+    results are the same bit for bit (docs/performance.md).
+
     Parameters
     ----------
     case : siloheap.problem.case.Case
     options : siloheap.solvers.options.EvolutionOptions
+        ``options.threads``, where the options have it, fixes the thread count
+        (1 = serial; at most ``NUMBA_NUM_THREADS`` and the cores of the CPU
+        affinity); None or absent chooses automatically.
+
+    Attributes
+    ----------
+    policy : siloheap.solvers.threads.ThreadPolicy or None
+        The thread policy of the compiled backend (None with the numpy twin).
     """
 
     def __init__(self, case, options):
         from . import kernels
+        from .threads import ThreadPolicy
 
         self.grid = g = Grid(case.silo, case.h)
         self.material = mat = case.material
@@ -138,7 +153,6 @@ class GridStepper(Stepper):
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
         self._kernels = kernels
-        self.kernel = kernels.numba_step(g.shape) if options.backend == "numba" else kernels.step_numpy
         self.shape = g.shape
         self.area = g.area
         self.points = g.points
@@ -151,6 +165,14 @@ class GridStepper(Stepper):
             TRANSPORTS.index(options.scheme), SLOPES.index(options.slope),
         )  # fmt: skip
         self._stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
+        self.policy = None
+        if options.backend == "numba":
+            self.kernel = kernels.numba_step(g.shape)
+            self._spans = kernels.open_spans(self._mask)
+            self.policy = ThreadPolicy(kernels.worth_threads(g.shape), getattr(options, "threads", None))
+        else:
+            self.kernel = kernels.step_numpy
+        self._args = None
         # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
         self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
 
@@ -161,8 +183,26 @@ class GridStepper(Stepper):
     def step(self, u, v, t, dt, u_out, v_out):
         f, mass_rate = self.sources.at(t)
         self._params[self._kernels.DT] = dt
-        self.kernel(u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats)
+        if self.policy is None:
+            self.kernel(
+                u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats
+            )
+        else:
+            self._args = (
+                u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats,
+                self._spans,
+            )  # fmt: skip
+            self.policy.run(self._run_kernel)
+            self._args = None
         return self._kernels.StepStats(*self._stats[-1].tolist()), mass_rate
+
+    def _run_kernel(self, threads):
+        """The compiled step on the arguments of the step under way, on this many threads."""
+        kernels = self._kernels
+        if threads == 1:
+            kernels.step_serial(*self._args)
+        else:
+            kernels.step_parallel(threads, *self._args)
 
     def stability_rate(self, stats):
         mat, g = self.material, self.grid

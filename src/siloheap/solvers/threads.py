@@ -1,0 +1,252 @@
+"""How many threads the grid step uses: chosen from the work and the cores actually free.
+
+A parallel step pays for a barrier at its end: every thread must finish its rows before
+the step returns. On an idle machine that costs a few microseconds and two threads beat
+one from about 10⁴ nodes on. On a machine whose cores are busy with other processes the
+barrier waits for a thread that lost its core: measured on 2 cores with one busy
+background process, the 201² run to similarity took 4.6 s on one thread and 30.2 s on
+two (docs/performance.md). No fixed rule knows which case holds, nor for how long, so
+:class:`ThreadPolicy` measures it:
+
+* **probe** — run a few steps with each candidate thread count (one thread, and as many
+  as numba, the CPU affinity and the threads option allow), the first step after each
+  switch as warm-up, and keep the count whose median step time is the smallest; a
+  candidate one of whose steps (warm-up included) takes :data:`ABORT_FACTOR` times the
+  best median is dropped at once, so a probe costs about one step of the loser;
+* **run** — step with the chosen count, timing every step;
+* **re-probe** — after :data:`REPROBE_FIRST` steps, then after twice as many each time
+  the probe confirms the choice (up to :data:`REPROBE_MAX`), never sooner than the
+  probe's own extra time allows within :data:`PROBE_BUDGET` of the run; and early
+  when the median of the last :data:`WINDOW` steps drifts by :data:`DRIFT_FACTOR` from
+  the probed one — slower on several threads (a process took a core), faster on one (a
+  process left). Each probe re-reads the CPU affinity.
+
+A serial and a parallel step compute the same numbers bit for bit (the rows and their
+statistics are the same code, the grid's reduction is serial): the choice changes the
+time, never the result, so runs stay deterministic.
+
+References
+----------
+docs/performance.md.
+"""
+
+import os
+import statistics
+import time
+
+__all__ = [
+    "ThreadPolicy",
+    "available_cores",
+    "numba_threads",
+    "thread_limit",
+    "check_threads",
+    "PROBE_STEPS",
+    "WARMUP_STEPS",
+    "ABORT_FACTOR",
+    "REPROBE_FIRST",
+    "REPROBE_MAX",
+    "PROBE_BUDGET",
+    "WINDOW",
+    "DRIFT_FACTOR",
+]
+
+#: Timed steps per candidate in a probe (their median is its time per step).
+PROBE_STEPS = 4
+#: Untimed steps after each switch of thread count: threads waking up, caches refilling.
+WARMUP_STEPS = 1
+#: A probe step slower than this multiple of the best median so far ends that
+#: candidate's probe: under load a parallel step takes 6.5 times a serial one, and
+#: timing more of them would cost more than the probe can win.
+ABORT_FACTOR = 2.0
+#: Steps between the first probe and the next; the interval doubles each time a probe
+#: keeps the choice, up to REPROBE_MAX.
+REPROBE_FIRST = 64
+REPROBE_MAX = 4096
+#: The share of the run's time the probes may take: the steps until the next probe are
+#: at least a probe's extra time (over steps at the chosen count) over this share of
+#: a chosen step. Under one busy process a parallel 201² step takes 6.5 serial ones.
+PROBE_BUDGET = 0.02
+#: Steps of the chosen count whose median is watched between probes.
+WINDOW = 16
+#: A window median this many times slower (or faster) than the probed one means the
+#: machine changed: probe again now.
+DRIFT_FACTOR = 1.5
+
+
+def available_cores():
+    """Cores this process may run on (its CPU affinity; all cores where it has none)."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):
+        return max(os.cpu_count() or 1, 1)
+
+
+def numba_threads():
+    """The size of numba's thread pool (``NUMBA_NUM_THREADS``, the cores by default)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def check_threads(threads):
+    """The ``threads`` option checked: None (automatic) or a positive int.
+
+    Raises
+    ------
+    siloheap.errors.CaseError
+    """
+    from ..errors import CaseError
+
+    if threads is None:
+        return None
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise CaseError("evolution.threads", f"must be a positive integer or absent (got {threads!r})")
+    return threads
+
+
+def thread_limit(threads=None, pool=None, cores=None):
+    """The most threads a parallel step may use.
+
+    The smallest of numba's pool (``NUMBA_NUM_THREADS``: numba cannot run more), the
+    cores of this process's CPU affinity and, when given, the ``threads`` option.
+    """
+    pool = numba_threads() if pool is None else pool
+    cores = available_cores() if cores is None else cores
+    limit = min(pool, cores)
+    return max(1, limit if threads is None else min(limit, threads))
+
+
+class ThreadPolicy:
+    """Chooses the thread count of each step by timing them (see the module docstring).
+
+    Parameters
+    ----------
+    parallel : bool
+        Whether the work is worth threads at all (a large enough 2D grid); False
+        gives one thread always.
+    threads : int, optional
+        The ``threads`` option: a fixed count (1 = serial), capped by
+        :func:`thread_limit`; None chooses automatically.
+    timer : callable, optional
+        Seconds as a float (default :func:`time.perf_counter`); tests pass a fake.
+    limit : callable, optional
+        Returns the most threads a step may use now (default :func:`thread_limit`);
+        called again at every probe.
+
+    Attributes
+    ----------
+    threads : int
+        The count the next step runs with outside a probe.
+    probes : int
+        Probes made so far.
+    history : list of (step, dict)
+        Each probe's median seconds per step, by thread count.
+    """
+
+    def __init__(self, parallel, threads=None, timer=None, limit=None):
+        self.fixed = check_threads(threads)
+        self.parallel = bool(parallel)
+        self.timer = time.perf_counter if timer is None else timer
+        self._limit = (lambda: thread_limit(self.fixed)) if limit is None else limit
+        self.steps = 0
+        self.probes = 0
+        self.history = []
+        self.threads = 1
+        self._plan = []
+        self._samples = {}
+        self._spent = []
+        self._probed = None
+        self._last_probe = 0
+        self._window = []
+        self._interval = REPROBE_FIRST
+        self._next_probe = 0
+        if not self.parallel:
+            self.threads = 1
+        elif self.fixed is not None:
+            self.threads = self._limit() if self.fixed > 1 else 1
+        else:
+            self._start_probe()
+
+    @property
+    def adaptive(self):
+        """Whether the count is chosen by timing (automatic, parallel work, > 1 thread possible)."""
+        return self.parallel and self.fixed is None
+
+    def run(self, call):
+        """Run one step: ``call(threads)`` with the count chosen now, timed.
+
+        Returns
+        -------
+        The value of ``call``.
+        """
+        if not self.adaptive:
+            return call(self.threads)
+        threads, timed = self._next()
+        start = self.timer()
+        result = call(threads)
+        self.record(threads, self.timer() - start, timed)
+        return result
+
+    def _next(self):
+        if not self._plan and self.steps >= self._next_probe:
+            self._start_probe()
+        if self._plan:
+            return self._plan[0]
+        return self.threads, True
+
+    def record(self, threads, seconds, timed=True):
+        """Account one step of ``threads`` that took ``seconds`` (``timed``: not a warm-up)."""
+        self.steps += 1
+        if self._plan:
+            self._plan.pop(0)
+            self._spent.append((threads, seconds))
+            if timed:
+                self._samples.setdefault(threads, []).append(seconds)
+            others = [statistics.median(s) for t, s in self._samples.items() if t != threads and s]
+            if others and seconds > ABORT_FACTOR * min(others):
+                self._plan = [p for p in self._plan if p[0] != threads]
+                self._samples.setdefault(threads, []).append(seconds)
+            if not self._plan:
+                self._finish_probe()
+            return
+        self._window.append(seconds)
+        if len(self._window) > WINDOW and self._probed is not None:
+            self._window.pop(0)
+            median = statistics.median(self._window)
+            slower = median > DRIFT_FACTOR * self._probed and self.threads > 1
+            faster = median < self._probed / DRIFT_FACTOR and self.threads == 1
+            if (slower or faster) and self.steps - self._last_probe >= REPROBE_FIRST:
+                self._interval = REPROBE_FIRST
+                self._next_probe = self.steps
+
+    def _candidates(self):
+        most = self._limit()
+        return [1] if most <= 1 else [1, most]
+
+    def _start_probe(self):
+        candidates = self._candidates()
+        if len(candidates) == 1:
+            self.threads = candidates[0]
+            self._next_probe = self.steps + REPROBE_MAX
+            return
+        # The current choice first: the others are measured against it.
+        order = [self.threads] + [c for c in candidates if c != self.threads]
+        self._plan = [(c, k >= WARMUP_STEPS) for c in order for k in range(WARMUP_STEPS + PROBE_STEPS)]
+        self._samples = {}
+        self._spent = []
+        self.probes += 1
+
+    def _finish_probe(self):
+        medians = {t: statistics.median(s) for t, s in self._samples.items() if s}
+        chosen = min(medians, key=medians.get)
+        best = medians[chosen]
+        self._interval = min(2 * self._interval, REPROBE_MAX) if chosen == self.threads else REPROBE_FIRST
+        extra = sum(seconds - best for threads, seconds in self._spent if threads != chosen)
+        if best > 0:
+            self._interval = max(self._interval, min(int(extra / (PROBE_BUDGET * best)), REPROBE_MAX))
+        self.threads = chosen
+        self._probed = best
+        self._window = []
+        self._last_probe = self.steps
+        self._next_probe = self.steps + self._interval
+        self.history.append((self.steps, medians))
