@@ -80,12 +80,12 @@ def timed_run(n, mode, max_steps=None):
     return time.perf_counter() - start, result, chosen
 
 
-def compare(n, max_steps, label, repeats=1):
+def compare(n, max_steps, label, repeats=1, modes=MODES):
     """Run the three modes in turn (serial and auto ``repeats`` times, interleaved, so that a
     change of the machine's load falls on both); print each run and return the medians."""
-    runs = {mode: [] for mode in MODES}
+    runs = {mode: [] for mode in modes}
     results = {}
-    order = ["serial", "fixed", "auto"] + ["serial", "auto"] * (repeats - 1)
+    order = [m for m in MODES if m in modes] + [m for m in ("serial", "auto") if m in modes] * (repeats - 1)
     for mode in order:
         load = os.getloadavg()[0]
         seconds, result, chosen = timed_run(n, mode, max_steps)
@@ -98,7 +98,7 @@ def compare(n, max_steps, label, repeats=1):
             flush=True,
         )
     times = {mode: float(np.median(t)) for mode, t in runs.items()}
-    same = all(np.array_equal(results[m].u, results["serial"].u) for m in MODES)
+    same = all(np.array_equal(results[m].u, results["serial"].u) for m in modes)
     if repeats > 1:
         print(f"{'':>6} {label:<6} medians: " + ", ".join(f"{m} {t:.2f} s" for m, t in times.items()))
     print(f"{'':>6} {label:<6} identical results: {same}")
@@ -112,6 +112,7 @@ def main(argv=None):
     parser.add_argument("--sizes", type=int, nargs="*", default=[501, 1001])
     parser.add_argument("--size-steps", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=1, help="interleaved serial/auto runs of the N² case")
+    parser.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="serial must be among them")
     args = parser.parse_args(argv)
     print(f"numba threads: {numba.config.NUMBA_NUM_THREADS}, cores: {len(os.sched_getaffinity(0))}, "
           f"threading layer after a parallel step: ", end="")  # fmt: skip
@@ -120,12 +121,14 @@ def main(argv=None):
     summary = {}
     for label in ("idle", "busy"):
         with busy_process() if label == "busy" else contextlib.nullcontext():
-            summary[label] = compare(args.n, args.steps, label, args.repeats)
+            summary[label] = compare(args.n, args.steps, label, args.repeats, args.modes)
             for n in args.sizes:
-                compare(n, args.size_steps, label)
+                compare(n, args.size_steps, label, 1, args.modes)
     idle, busy = summary["idle"], summary["busy"]
-    print(f"{args.n}² busy: auto / serial = {busy['auto'] / busy['serial']:.2f} (target ≤ 1.25); "
-          f"idle: auto / best of serial, fixed = {idle['auto'] / min(idle['serial'], idle['fixed']):.2f}")  # fmt: skip
+    if "auto" in args.modes:
+        best = min(idle[m] for m in ("serial", "fixed") if m in idle)
+        print(f"{args.n}² busy: auto / serial = {busy['auto'] / busy['serial']:.2f} (target ≤ 1.25); "
+              f"idle: auto / best of the others = {idle['auto'] / best:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":
