@@ -270,9 +270,9 @@ class Balance:
 @pytest.mark.parametrize("material", [sh.Material(1, 1, 1), sh.Material(0.6, 1.7, 2.5)])
 def test_mass_balance_and_positivity_at_the_bound(name, material):
     """400 steps from the empty silo at Δt = 1/rate (safety 1: the positivity bound itself):
-    Σ|C_i|(u + v) = poured mass at every step to 1e-12 relative (measured ≤ 4e-15), v ≥ 0 (measured min
-    exactly 0: v is 0 where no grain has arrived yet), and the mass rate is ∫_{Ω_h} f, the load
-    vector's sum."""
+    Σ|C_i|(u + v) = poured mass at every step to 1e-12 relative (measured ≤ 1.6e-15), v ≥ 0 (measured:
+    min v exactly 0 where no grain has arrived yet; under the ellipse's uniform rain 0.05 max v), and
+    the mass rate is ∫_{Ω_h} f, the load vector's sum."""
     silo, terms = SHAPES[name]
     stepper = MeshStepper(silo, 0.05, terms, material)
     watch = Balance()
