@@ -29,21 +29,13 @@ import time
 
 import numba
 import numpy as np
+from bench_fd import square_case  # benchmarks/ is the script's directory
 
 import siloheap as sh
 from siloheap.solvers import kernels
 from siloheap.solvers.threads import ThreadPolicy
 
 MODES = ("serial", "fixed", "auto")
-
-
-def square_case(n, **options):
-    return sh.Case(
-        silo=sh.Rectangle((1.0, 1.0)),
-        source=[sh.Ball([0.5, 0.5], 0.1, 1.0)],
-        h=1.0 / (n - 1),
-        evolution=sh.EvolutionOptions(**options),
-    )
 
 
 @contextlib.contextmanager

@@ -1,4 +1,4 @@
-"""The finite-difference evolution (docs/method.md §5) in 1D: convergence, mass balance, positivity, stopping, restart."""
+"""The finite-difference evolution (docs/method.md §5) in 1D: convergence, mass, positivity, stopping, restart."""
 
 import numpy as np
 import pytest

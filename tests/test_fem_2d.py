@@ -1,4 +1,4 @@
-"""Finite-element similarity solutions on 2D silos (docs/method.md §4) against the radial exact solutions of docs/method.md §3."""
+"""Finite-element similarity solutions on 2D silos (docs/method.md §4) against the radial exact ones (§3)."""
 
 import numpy as np
 import pytest
@@ -93,7 +93,9 @@ def test_slope_stays_below_alpha_for_a_ball_source():
     """|∇u_h| ≤ α on every cell for a central ball (measured max 0.61 α at h = 0.02). Near a point source
     the P1 fit of the weighted problem overshoots α on a few cells around the point (see the notes)."""
     material = sh.Material(1.0, 1.0, 1.0)
-    fe = sh.similarity(sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=0.02, material=material), "paper")
+    fe = sh.similarity(
+        sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=0.02, material=material), "paper"
+    )
     slopes = np.linalg.norm(P1Space(fe.points, fe.cells).gradient(fe.U), axis=1)
     assert slopes.max() <= material.alpha
 

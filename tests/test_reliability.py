@@ -18,20 +18,10 @@ import siloheap as sh
 from siloheap.interfaces import cli
 from siloheap.interfaces.cli import main
 
-CASE = """
-[silo]
-shape = "interval"
-length = 1.0
+from .conftest import TABLE_CASE
 
-[[source]]
-kind = "box"
-lower = [0.45]
-upper = [0.55]
-intensity = 0.1
-
-[grid]
-h = 0.05
-"""
+#: The table case of conftest, on a coarser grid (every test here runs it end to end).
+CASE = TABLE_CASE.replace("h = 0.025", "h = 0.05")
 
 DISK_POINT = """
 [silo]
@@ -49,11 +39,11 @@ h = 0.1
 
 
 @pytest.fixture
-def case_file(tmp_path):
+def case_file(write_case):
+    """conftest's write_case with this file's case as default, returning the path as a string."""
+
     def write(text=CASE, name="case.toml"):
-        path = tmp_path / name
-        path.write_text(text)
-        return str(path)
+        return str(write_case(text, name))
 
     return write
 

@@ -6,8 +6,7 @@ import skfem
 
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
-from siloheap.discretisations.mesh import Mesh
-from siloheap.discretisations.mesh import mesh_silo
+from siloheap.discretisations.mesh import Mesh, mesh_silo
 
 
 def _validated(terms, silo):

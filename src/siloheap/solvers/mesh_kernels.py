@@ -56,7 +56,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .kernels import STATS, StepStats
+from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, STATS, V_MAX, V_MIN, StepStats
 
 __all__ = ["DualArrays", "StepStats", "STATS", "N_STATS", "slope_numpy", "step_numpy", "numba_step", "stability_rate"]
 
@@ -177,16 +177,14 @@ def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
     u_out[...] = u + du
     v_out[...] = v_new
     rate = outflow + np.maximum(-exchange, 0.0)
-    stats[:] = [
-        rate.max(),
-        du.min(),
-        du.max(),
-        du.sum(),
-        v_new.min(),
-        float(not (np.all(np.isfinite(v_new)) and np.all(np.isfinite(u_out)))),
-        (du * volume).sum(),
-        v_new.max(),
-    ]
+    stats[OUTFLOW_MAX] = rate.max()
+    stats[DU_MIN] = du.min()
+    stats[DU_MAX] = du.max()
+    stats[DU_SUM] = du.sum()
+    stats[V_MIN] = v_new.min()
+    stats[NOT_FINITE] = float(not (np.all(np.isfinite(v_new)) and np.all(np.isfinite(u_out))))
+    stats[DU_VOLUME] = (du * volume).sum()
+    stats[V_MAX] = v_new.max()
 
 
 def numba_step(n_nodes):
@@ -271,15 +269,15 @@ def _nodes(start, stop, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, o
         v_min = _min(v_min, v_new)
         v_max = _max(v_max, v_new)
         check += u_new + v_new
-    out[0] = rate_max
-    out[1] = du_min
-    out[2] = du_max
-    out[3] = du_sum
-    out[4] = v_min
+    out[OUTFLOW_MAX] = rate_max
+    out[DU_MIN] = du_min
+    out[DU_MAX] = du_max
+    out[DU_SUM] = du_sum
+    out[V_MIN] = v_min
     # A NaN or an infinity anywhere makes the sum non-finite.
-    out[5] = 0.0 if np.isfinite(check) else 1.0
-    out[6] = du_vol
-    out[7] = v_max
+    out[NOT_FINITE] = 0.0 if np.isfinite(check) else 1.0
+    out[DU_VOLUME] = du_vol
+    out[V_MAX] = v_max
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -288,14 +286,14 @@ def _reduce(partial, stats):
     stats[:] = partial[0]
     for c in range(1, partial.shape[0]):
         row = partial[c]
-        stats[0] = _max(stats[0], row[0])
-        stats[1] = _min(stats[1], row[1])
-        stats[2] = _max(stats[2], row[2])
-        stats[3] += row[3]
-        stats[4] = _min(stats[4], row[4])
-        stats[5] = _max(stats[5], row[5])
-        stats[6] += row[6]
-        stats[7] = _max(stats[7], row[7])
+        stats[OUTFLOW_MAX] = _max(stats[OUTFLOW_MAX], row[OUTFLOW_MAX])
+        stats[DU_MIN] = _min(stats[DU_MIN], row[DU_MIN])
+        stats[DU_MAX] = _max(stats[DU_MAX], row[DU_MAX])
+        stats[DU_SUM] += row[DU_SUM]
+        stats[V_MIN] = _min(stats[V_MIN], row[V_MIN])
+        stats[NOT_FINITE] = _max(stats[NOT_FINITE], row[NOT_FINITE])
+        stats[DU_VOLUME] += row[DU_VOLUME]
+        stats[V_MAX] = _max(stats[V_MAX], row[V_MAX])
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")

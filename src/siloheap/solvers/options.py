@@ -77,8 +77,8 @@ class EvolutionOptions(schema.Table):
     threads: int | None = None
 
     def __post_init__(self):
-        choices = (("scheme", TRANSPORTS), ("slope", SLOPES), ("backend", BACKENDS), ("discretisation", DISCRETISATIONS))
-        for key, choices in choices:
+        named = {"scheme": TRANSPORTS, "slope": SLOPES, "backend": BACKENDS, "discretisation": DISCRETISATIONS}
+        for key, choices in named.items():
             schema.name(getattr(self, key), f"evolution.{key}", choices)
         for key in ("tol", "t_max"):
             object.__setattr__(self, key, schema.number(getattr(self, key), f"evolution.{key}"))

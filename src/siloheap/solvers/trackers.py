@@ -17,6 +17,7 @@ layers.
 import json
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
@@ -219,7 +220,7 @@ class OscillationWatch(Tracker):
         self.start = None
         self.maxima = []  # (window centre, largest spread in it)
         self.current = -np.inf
-        self.samples = []  # (t, spread) over the windows kept
+        self.samples = deque()  # (t, spread) over the windows kept
 
     def handle(self, evolution, state):
         spread = state.spread
@@ -235,7 +236,7 @@ class OscillationWatch(Tracker):
         self.samples.append((state.t, spread))
         keep = self.start + (k - self.windows) * self.window
         while self.samples and self.samples[0][0] < keep:
-            self.samples.pop(0)
+            self.samples.popleft()
         if len(self.maxima) <= self.windows:
             return None
         last = [m for _, m in self.maxima[-(self.windows + 1):]]
