@@ -426,14 +426,53 @@ def test_disk_errors_fall_at_first_order():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="h = 0.00625: the spread of δu stalls near 3e-3 (docs/mesh-evolution.md)")
-def test_disk_run_at_h_00625_stops_within_one_and_a_half_times_the_coarsest():
-    """The stopping time of the finest run, h = 0.00625 (9.8·10⁴ nodes), within 1.5× of the coarsest
-    (16.9). Expected to fail: measured, the spread falls to 3e-3 by t = 20 and then stays between 2.1e-3
-    and 3.6e-3 to t = 58 (a decay rate of about 0.01), where at h = 0.0125 it decays at 0.1 and the run
-    stops at 22.6."""
+def test_cylinder_at_h_00625_does_not_settle_as_the_continuum_predicts():
+    """At c = 0.09 the continuum's similarity state is unstable from angular order 18 on
+    (docs/stability.md §6); the mesh scheme damps those orders by about κhω², less as h falls. At
+    h = 0.00625 (9.8·10⁴ nodes) its slowest modes decay at about 0.02 (measured: the Jacobian's
+    m = 30, 40 pairs at −0.025, −0.022): the spread falls to 3e-3 by t = 20 and is still above tol at
+    t = 40 (measured 2.1e-3 – 3.6e-3 from t = 20 to 58), where at h = 0.0125 it stops at 22.6."""
+    from siloheap.solvers.continuum import continuum_stability
+
+    case = sh.Case(silo=DISK, source=CENTRAL_BALL, h=0.00625)
+    assert continuum_stability(case, orders=(30, 40)).unstable_orders == [30, 40]
     run = disk_run(0.00625, t_end=40.0)
-    assert run["first_below"] is not None and run["first_below"] <= 1.5 * disk_run(DISK_H[0])["t"]
+    assert run["first_below"] is None and run["spread"] > TOL
+
+
+GENTLE_BALL = [sh.Ball([0.0, 0.0], 0.3, 0.2)]
+_GENTLE = {}
+
+
+def gentle_run(h):
+    """The unit disk with f = 0.2 on the central ball (c = 0.018): stable at every angular order up to
+    100 in the continuum (docs/stability.md §6). Run to the similarity criterion (cached)."""
+    if h not in _GENTLE:
+        stepper = MeshStepper(DISK, h, GENTLE_BALL)
+        run = relax(stepper, t_max=200.0)
+        r = np.linalg.norm(stepper.points, axis=1)
+        U, V, _ = similarity_radial(stepper.source, 1.0, np.zeros(2), stepper.material, r)
+        run.update(stepper=stepper, u_err=np.abs(run["u"] - run["u"].min() - U).max(), v_err=np.abs(run["v"] - V).max())
+        _GENTLE[h] = run
+    return _GENTLE[h]
+
+
+@pytest.mark.parametrize(
+    "h", [0.05, 0.025, pytest.param(0.0125, marks=pytest.mark.slow), pytest.param(0.00625, marks=pytest.mark.slow)]
+)
+def test_stable_cylinder_stops_at_the_same_time_on_every_mesh(h):
+    """Where the continuum is stable the stopping time does not grow as h falls: measured t_stop = 29.2,
+    30.2, 30.5 at h = 0.05, 0.025, 0.0125 (the issue's bound: 1.5× the coarsest). The errors against the
+    radial exact solution, walls included, fall at first order: U 2.5e-3, 1.3e-3, 6.6e-4 (orders 0.99,
+    0.95), V 3.6e-3, 1.9e-3, 1.0e-3 (0.89, 0.92). Mass conserved, v ≥ 0."""
+    run, coarse = gentle_run(h), gentle_run(0.05)
+    assert run["converged"] and run["t"] <= 1.5 * coarse["t"]
+    stepper = run["stepper"]
+    assert abs(stepper.mass(run["u"], run["v"]) - run["poured"]) < 1e-12 * run["poured"]
+    assert run["v"].min() >= 0
+    if h < 0.05:
+        finer = 0.05 / h
+        assert coarse["u_err"] / run["u_err"] >= finer**0.9 and coarse["v_err"] / run["v_err"] >= finer**0.85
 
 
 @pytest.mark.slow

@@ -54,6 +54,21 @@ def _positive_int(text):
     return value
 
 
+def _orders(text):
+    """Angular orders: "A:B" (A to B inclusive) or a comma-separated list of integers ≥ 0."""
+    try:
+        if ":" in text:
+            first, last = (int(part) for part in text.split(":"))
+            values = list(range(first, last + 1))
+        else:
+            values = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be A:B or comma-separated integers (got {text!r})") from None
+    if not values or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative integers, at least one (got {text!r})")
+    return values
+
+
 def _times(text):
     try:
         values = [float(t) for t in text.split(",")]
@@ -82,9 +97,7 @@ def build_parser():
         default="fe",
         help="exact formulas, the true finite-element solution (default) or the paper's construction",
     )
-    p.add_argument(
-        "--solver", choices=("auto", "direct", "amg"), help="FE linear solver (default auto)"
-    )
+    p.add_argument("--solver", choices=("auto", "direct", "amg"), help="FE linear solver (default auto)")
     _outputs(p, "similarity")
 
     p = sub.add_parser("evolve", help="time evolution by the explicit upwind scheme")
@@ -99,9 +112,7 @@ def build_parser():
     p.add_argument("--backend", choices=("numba", "numpy"), help="compiled kernel or its numpy twin (default numba)")
     p.add_argument("--wall-time", type=_positive_float, help="stop after this many seconds")
     p.add_argument("--checkpoint", help="write the full state to this .npz file")
-    p.add_argument(
-        "--checkpoint-every", type=_positive_float, help="seconds between checkpoints (default 60)"
-    )
+    p.add_argument("--checkpoint-every", type=_positive_float, help="seconds between checkpoints (default 60)")
     p.add_argument("--resume", help="continue from this checkpoint")
     p.add_argument(
         "--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)"
@@ -118,6 +129,12 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--modes", type=_positive_int, default=4, help="eigenvalues to compute (default 4)")
     p.add_argument("--scan", action="store_true", help="scan the intensity and locate the critical c*")
+    p.add_argument(
+        "--continuum",
+        action="store_true",
+        help="the continuum model's modes per angular order (1D silos; disks with a centred radial source)",
+    )
+    p.add_argument("--orders", type=_orders, help="angular orders of --continuum, A:B or a list (default 0:100)")
     _memory_option(p)
 
     p = sub.add_parser("table1", help="the paper's convergence table (1D)")
@@ -375,6 +392,12 @@ def cmd_stability(args):
     from ..solvers.stability import scan, similarity_state, stability
 
     case = load_case(args.case)
+    if args.orders is not None and not args.continuum:
+        raise CaseError("--orders", "only with --continuum")
+    if args.continuum:
+        if args.scan:
+            raise CaseError("--scan", "not with --continuum")
+        return _continuum_stability(case, args)
     if case.source.time_dependent:
         raise CaseError("source", "a moving or time-dependent source has no similarity state to linearise about")
     if (case.evolution.scheme, case.evolution.slope) != ("conservative", "godunov"):
@@ -408,6 +431,33 @@ def cmd_stability(args):
         print(f"  {'c':>12} {'sigma':>12} {'omega':>12}")
         for row in summary["rows"]:
             print(f"  {row['c']:12.5g} {row['sigma']:12.5g} {row['omega']:12.5g}")
+    return EXIT_OK
+
+
+def _continuum_stability(case, args):
+    from ..solvers.continuum import continuum_stability
+
+    result = continuum_stability(case, orders=args.orders)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, default=_json_default))
+        return EXIT_OK
+    rows = result.rows
+    orders = [row.order for row in rows]
+    if len(orders) == 1:
+        scanned = f"order {orders[0]}"
+    elif orders == list(range(orders[0], orders[-1] + 1)):
+        scanned = f"orders {orders[0]}–{orders[-1]}"
+    else:
+        scanned = "orders " + ", ".join(map(str, orders))
+    unstable = result.unstable_orders
+    verdict = f"unstable at {len(unstable)} of them, from order {unstable[0]} on" if unstable else "stable"
+    print(f"continuum stability of the similarity state of {args.case} (c = {result.c:.6g}), {scanned}: {verdict}")
+    lead = result.leading
+    print(f"  leading: order {lead.order}, sigma = {lead.sigma:.4g}, omega = {lead.omega:.4g}")
+    print(f"  {'order':>5} {'sigma':>11} {'omega':>10}   sigma on {', '.join(str(n) for n in result.cells)} cells")
+    for row in rows:
+        on_cells = " ".join(f"{s:+.4f}" for s in row.sigmas)
+        print(f"  {row.order:5d} {row.sigma:+11.4g} {row.omega:10.4g}   {on_cells}")
     return EXIT_OK
 
 

@@ -81,6 +81,19 @@ def available_cores():
         return max(os.cpu_count() or 1, 1)
 
 
+def serial_blas():
+    """A context in which numpy's and scipy's BLAS and LAPACK run on one thread.
+
+    For many small dense and sparse eigen-solves: their BLAS threads spin at every call,
+    and on a machine whose cores are busy that made a 400 × 400 ``eigvals`` 13 times
+    slower (0.07 s on one thread, 0.89 s on two) and the continuum's scan of 30 angular
+    orders take 93 s instead of 8.6 s (2 cores, load average 4; docs/performance.md §4).
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def numba_threads():
     """The size of numba's thread pool (``NUMBA_NUM_THREADS``, the cores by default)."""
     import numba
