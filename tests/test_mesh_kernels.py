@@ -462,9 +462,10 @@ def gentle_run(h):
 )
 def test_stable_cylinder_stops_at_the_same_time_on_every_mesh(h):
     """Where the continuum is stable the stopping time does not grow as h falls: measured t_stop = 29.2,
-    30.2, 30.5 at h = 0.05, 0.025, 0.0125 (the issue's bound: 1.5× the coarsest). The errors against the
-    radial exact solution, walls included, fall at first order: U 2.5e-3, 1.3e-3, 6.6e-4 (orders 0.99,
-    0.95), V 3.6e-3, 1.9e-3, 1.0e-3 (0.89, 0.92). Mass conserved, v ≥ 0."""
+    30.2, 30.5, 30.7 at h = 0.05, 0.025, 0.0125, 0.00625 (the issue's bound: 1.5× the coarsest). The
+    errors against the radial exact solution, walls included, fall at first order: U 2.5e-3, 1.3e-3,
+    6.6e-4, 3.2e-4 (orders 0.99, 0.95, 1.04), V 3.6e-3, 1.9e-3, 1.0e-3, 5.2e-4 (0.89, 0.92, 0.97).
+    Mass conserved, v ≥ 0."""
     run, coarse = gentle_run(h), gentle_run(0.05)
     assert run["converged"] and run["t"] <= 1.5 * coarse["t"]
     stepper = run["stepper"]

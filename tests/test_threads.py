@@ -71,6 +71,33 @@ def test_policy_picks_parallel_when_it_is_faster():
     assert machine.now <= 0.6 * 5_000
 
 
+class NoisyMachine(FakeMachine):
+    """Step times that alternate ±3 % around their means: the noise of an idle machine."""
+
+    def step(self, n):
+        self.calls.append(n)
+        self.now += self.cost[n] * (1.03 if len(self.calls) % 2 else 0.97)
+
+
+def test_policy_keeps_its_choice_within_the_switch_margin():
+    """Parallel 5 % faster and the steps ±3 % noisy (201² on an idle machine): one thread stays
+    chosen, the probes back off to REPROBE_MAX (few probes), and a parallel choice made where it
+    won by more is kept while serial is only 5 % slower."""
+    machine = NoisyMachine({1: 1.0, 2: 0.95})
+    policy = ThreadPolicy(True, timer=machine.timer, limit=lambda: 2)
+    _drive(policy, machine, 13_000)
+    probe_steps = threads.WARMUP_STEPS + threads.PROBE_STEPS
+    assert policy.threads == 1 and machine.calls.count(2) <= policy.probes * probe_steps  # only in probes
+    assert policy.probes <= 8
+    machine = NoisyMachine({1: 1.0, 2: 0.7})
+    policy = ThreadPolicy(True, timer=machine.timer, limit=lambda: 2)
+    _drive(policy, machine, 500)
+    assert policy.threads == 2
+    machine.cost[2] = 0.95
+    _drive(policy, machine, 13_000)
+    assert policy.threads == 2 and policy.probes <= 10
+
+
 def test_policy_follows_a_change_of_load():
     """Parallel wins, then a process takes a core (parallel 6.5× slower): the window's drift
     sends the policy back to serial within a few tens of steps, and back to parallel after

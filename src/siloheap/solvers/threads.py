@@ -10,7 +10,9 @@ two (docs/performance.md). No fixed rule knows which case holds, nor for how lon
 
 * **probe** — run a few steps with each candidate thread count (one thread, and as many
   as numba, the CPU affinity and the threads option allow), the first step after each
-  switch as warm-up, and keep the count whose median step time is the smallest; a
+  switch as warm-up, and keep the count whose median step time is the smallest — more
+  threads only when they win by :data:`SWITCH_MARGIN`, one thread again as soon as it is
+  faster, the current choice in between; a
   candidate one of whose steps (warm-up included) takes :data:`ABORT_FACTOR` times the
   best median is dropped at once, so a probe costs about one step of the loser;
 * **run** — step with the chosen count, timing every step;
@@ -48,6 +50,7 @@ __all__ = [
     "PROBE_BUDGET",
     "WINDOW",
     "DRIFT_FACTOR",
+    "SWITCH_MARGIN",
 ]
 
 #: Timed steps per candidate in a probe (their median is its time per step).
@@ -66,6 +69,12 @@ REPROBE_MAX = 4096
 #: at least a probe's extra time (over steps at the chosen count) over this share of
 #: a chosen step. Under one busy process a parallel 201² step takes 6.5 serial ones.
 PROBE_BUDGET = 0.02
+#: More threads are taken only when their median step is below this share of one
+#: thread's; back to one thread when it is faster at all. Between the two the choice
+#: stays: on an idle machine at 201² the two counts are within a few per cent, and
+#: without the band each probe's noise flipped the choice and restarted the probing
+#: (28–36 probes in a run, 1.06–1.21 × the serial time; docs/performance.md).
+SWITCH_MARGIN = 0.9
 #: Steps of the chosen count whose median is watched between probes.
 WINDOW = 16
 #: A window median this many times slower (or faster) than the probed one means the
@@ -249,9 +258,19 @@ class ThreadPolicy:
         self._spent = []
         self.probes += 1
 
+    def _choose(self, medians):
+        """The count to keep after a probe: more threads only by SWITCH_MARGIN, with hysteresis."""
+        serial = medians.get(1)
+        several = [t for t in medians if t > 1]
+        if serial is None or not several:
+            return min(medians, key=medians.get)
+        most = min(several, key=medians.get)
+        margin = 1.0 if self.threads > 1 else SWITCH_MARGIN
+        return most if medians[most] < margin * serial else 1
+
     def _finish_probe(self):
         medians = {t: statistics.median(s) for t, s in self._samples.items() if s}
-        chosen = min(medians, key=medians.get)
+        chosen = self._choose(medians)
         best = medians[chosen]
         self._interval = min(2 * self._interval, REPROBE_MAX) if chosen == self.threads else REPROBE_FIRST
         extra = sum(seconds - best for threads, seconds in self._spent if threads != chosen)
