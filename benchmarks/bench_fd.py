@@ -16,7 +16,8 @@ f = 1 on B((0.5, 0.5), 0.1), a heap-shaped state u = max(0, 0.3 − |x − c|) +
 * the **kernel** on one thread, on the default threads, and **end to end** — the grid
   stepper's step, as the loop calls it, Python side and thread policy included — each as
   node updates per second and as a share of the stencil on the same threads (end to end:
-  of the better of the two stencils);
+  of the better of the two stencils); the five are timed in turns, so that a change of
+  the machine's speed falls on all of them;
 * with ``--numpy``, the numpy twin on the same states (the plain numpy explicit scheme).
 
 Then it runs :mod:`bench_threads` (the run to similarity on 201², threads 1 against the
@@ -117,6 +118,29 @@ def best_rate(call, nodes, seconds):
     return nodes / best
 
 
+def interleaved_rates(calls, nodes, seconds):
+    """Node updates per second of each call, timed in turns (round-robin batches).
+
+    On a shared machine the speed of the same loop changes by ±15 % within seconds; timed
+    in turns, every call sees the same changes, so their ratios hold. Each call's rate is
+    its best batch; batches double up to 64 calls, ``seconds`` per call in all.
+    """
+    for call in calls.values():
+        call()
+    best = dict.fromkeys(calls, np.inf)
+    spent, batch = 0.0, 1
+    while spent < seconds * len(calls):
+        for name, call in calls.items():
+            start = time.perf_counter()
+            for _ in range(batch):
+                call()
+            elapsed = time.perf_counter() - start
+            spent += elapsed
+            best[name] = min(best[name], elapsed / batch)
+        batch = min(2 * batch, 64)
+    return {name: nodes / t for name, t in best.items()}
+
+
 def measure(n, seconds, numpy_twin=False):
     """The rates of one size: stencils, kernel serial/parallel, the stepper's step."""
     case = square_case(n)
@@ -131,16 +155,16 @@ def measure(n, seconds, numpy_twin=False):
     spans = kernels.open_spans(mask)
     pool = numba.get_num_threads()
     nodes = u.size
-    out = {
-        "n": n,
-        "MB": sum(a.nbytes for a in (u, v, f, mask, u1, v1)) / 1e6,
-        "streams 1": best_rate(lambda: _streams_serial(u, v, f, mask, 0.1, u1, v1), nodes, seconds),
-        f"streams {pool}": best_rate(lambda: _streams_parallel(u, v, f, mask, 0.1, u1, v1), nodes, seconds),
-        "kernel 1": best_rate(lambda: kernels.step_serial(*args, spans), nodes, seconds),
-        f"kernel {pool}": best_rate(lambda: kernels.step_parallel(pool, *args, spans), nodes, seconds),
-    }
     stepper.policy = ThreadPolicy(kernels.worth_threads(stepper.shape))  # a fresh automatic policy
-    out["step auto"] = best_rate(lambda: stepper.step(u, v, 0.0, dt, u1, v1), nodes, seconds)
+    out = {"n": n, "MB": sum(a.nbytes for a in (u, v, f, mask, u1, v1)) / 1e6}
+    calls = {
+        "streams 1": lambda: _streams_serial(u, v, f, mask, 0.1, u1, v1),
+        f"streams {pool}": lambda: _streams_parallel(u, v, f, mask, 0.1, u1, v1),
+        "kernel 1": lambda: kernels.step_serial(*args, spans),
+        f"kernel {pool}": lambda: kernels.step_parallel(pool, *args, spans),
+        "step auto": lambda: stepper.step(u, v, 0.0, dt, u1, v1),
+    }
+    out.update(interleaved_rates(calls, nodes, seconds))
     out["auto threads"] = stepper.policy.threads
     if numpy_twin:
         out["numpy"] = best_rate(lambda: kernels.step_numpy(*args), nodes, seconds)

@@ -117,18 +117,50 @@ def test_serial_and_parallel_with_spans_equal_numpy(shape, kind, transport):
             np.testing.assert_allclose(a, b, rtol=ROUNDOFF, atol=ROUNDOFF)
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy on ∞/∞ and ∞ − ∞
 def test_non_finite_values_are_reported():
-    """A NaN in v or an infinite source makes NOT_FINITE 1 in the row and the grid, as in numpy."""
+    """A NaN or an infinity in u or v, or an infinite source, makes NOT_FINITE 1 in the row and the grid,
+    as in numpy (inside the open span, beside the edges and at them)."""
     shape = (40, 50)
     u, v, f, mask, iex, iey = _random_state(shape, seed=4, masked=False)
     params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3)
-    for j, i, array, value in ((20, 25, v, np.nan), (0, 0, f, np.inf), (39, 30, u, np.nan)):
+    cases = ((20, 25, v, np.nan), (0, 0, f, np.inf), (39, 30, u, np.nan), (12, 17, u, np.inf), (27, 0, u, -np.inf),
+             (5, 33, v, -np.inf), (30, 49, v, np.inf))  # fmt: skip
+    for j, i, array, value in cases:
         bad = {"u": u.copy(), "v": v.copy(), "f": f.copy()}
         name = "u" if array is u else "v" if array is v else "f"
         bad[name][j, i] = value
         for step in (kernels.step_numpy, kernels.numba_step(shape)):
             stats = np.empty((shape[0] + 1, kernels.N_STATS))
             step(bad["u"], bad["v"], bad["f"], mask, iex, iey, params, np.empty(shape), np.empty(shape), stats)
+            assert stats[-1, kernels.NOT_FINITE] == 1.0 and stats[j, kernels.NOT_FINITE] == 1.0
+            assert stats[(j + 10) % shape[0], kernels.NOT_FINITE] == 0.0
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy on ∞/∞ and ∞ − ∞
+def test_non_finite_values_beside_walls_are_reported():
+    """The same beside walls (the masked columns) and in rows across a hole, serial and parallel."""
+    shape = (40, 50)
+    u, v, f, _, iex, iey = _random_state(shape, seed=5, masked=False)
+    mask = _annulus_mask(shape)
+    u, v, f = (np.where(mask, a, 0.0) for a in (u, v, f))
+    spans = kernels.open_spans(mask)
+    m = mask.astype(bool)
+    beside_wall = m & ~(np.roll(m, 1, 0) & np.roll(m, -1, 0) & np.roll(m, 1, 1) & np.roll(m, -1, 1))
+    nodes = np.argwhere(beside_wall)
+    params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3)
+    runs = (
+        kernels.step_numpy,
+        lambda *a: kernels.step_serial(*a, spans),
+        lambda *a: kernels.step_parallel(2, *a, spans),
+    )
+    bad_values = [("u", np.inf), ("u", -np.inf), ("u", np.nan), ("v", np.nan), ("v", -np.inf), ("v", np.inf)]
+    for (j, i), (name, value) in zip(nodes[:: len(nodes) // 6], bad_values):
+        bad = {"u": u.copy(), "v": v.copy()}
+        bad[name][j, i] = value
+        for step in runs:
+            stats = np.empty((shape[0] + 1, kernels.N_STATS))
+            step(bad["u"], bad["v"], f, mask, iex, iey, params, np.empty(shape), np.empty(shape), stats)
             assert stats[-1, kernels.NOT_FINITE] == 1.0 and stats[j, kernels.NOT_FINITE] == 1.0
             assert stats[(j + 10) % shape[0], kernels.NOT_FINITE] == 0.0
 

@@ -41,6 +41,10 @@ value is not finite.
 :func:`step_numpy` is the readable reference; :func:`numba_step` returns its compiled
 twin (parallel over rows on large grids; compiled on first use and cached on disk).
 Both take arrays and scalars only, and write into ``u_out``, ``v_out`` and ``stats``.
+The compiled step works row by row, in loops the compiler vectorises: on a row's open
+span (:func:`open_spans`) without any mask, with the extremes taken as integer order
+keys in the same loop, which also show a NaN or an infinity (no separate check); beside
+walls with the mask, the extremes in a second pass over scratch rows.
 
 References
 ----------
@@ -325,46 +329,54 @@ def _max(a, b):
 
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _node(
-    uc, vc, ue, uw, un, us, ve, vw, vn, vs, oe, ow, on, os, fc, iex, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs
-):
+def _node(uc, vc, e, w, n, s, ve, vw, vn, vs, fc, cx, cy, inv_hx, inv_hy, alpha, gamma, dt, maxabs):
     """Conservative upwind update of one node, branch-free.
 
-    oe, ow, on, os are 1 for an open face (both nodes active) and 0 for a wall.
+    e, w, n, s are the drops u_c − u_nb towards the four neighbours (h times the slopes
+    −D⁺ₓu, D⁻ₓu, −D⁺ᵧu, D⁻ᵧu), 0 across a wall; cx, cy are β / (h |cell|) along x and y.
     Returns the new u and v, the outflow-and-erosion rate and δu.
+
+    Written in drops, one formula serves what the slopes feed: a face carries mass out
+    where its drop is positive, with the node's own v (the upwind value), in with the
+    neighbour's v otherwise; the outflow sums the positive drops, and the Godunov slope
+    is the largest of them. The spacings enter once, in g and in cx, cy.
     """
-    dxp = (ue - uc) * inv_hx * oe
-    dxm = (uc - uw) * inv_hx * ow
-    dyp = (un - uc) * inv_hy * on
-    dym = (uc - us) * inv_hy * os
-    gx = _max(abs(dxm), abs(dxp)) if maxabs else _max(_max(dxm, -dxp), 0.0)
-    gy = _max(abs(dym), abs(dyp)) if maxabs else _max(_max(dym, -dyp), 0.0)
-    exchange = gamma * (alpha - np.sqrt(gx * gx + gy * gy))
-    v_e = ve if dxp > 0 else vc
-    v_w = vc if dxm > 0 else vw
-    v_n = vn if dyp > 0 else vc
-    v_s = vc if dym > 0 else vs
-    transport = beta * ((v_e * dxp - v_w * dxm) * iex + (v_n * dyp - v_s * dym) * iey)
-    outflow = (_max(-dxp, 0.0) + _max(dxm, 0.0)) * iex + (_max(-dyp, 0.0) + _max(dym, 0.0)) * iey
-    v_new = (vc + dt * (transport + fc)) / (1.0 + dt * exchange)
-    du = dt * exchange * v_new
-    return uc + du, v_new, beta * outflow + _max(-exchange, 0.0), du
+    out_e = _max(e, 0.0)
+    out_w = _max(w, 0.0)
+    out_n = _max(n, 0.0)
+    out_s = _max(s, 0.0)
+    gx = _max(abs(e), abs(w)) if maxabs else _max(out_e, out_w)
+    gy = _max(abs(n), abs(s)) if maxabs else _max(out_n, out_s)
+    gx *= inv_hx
+    gy *= inv_hy
+    excess = np.sqrt(gx * gx + gy * gy) - alpha  # |Du| − α: the exchange e is −γ times it
+    dt_exchange = -(dt * gamma) * excess
+    v_e = vc if e > 0 else ve
+    v_w = vc if w > 0 else vw
+    v_n = vc if n > 0 else vn
+    v_s = vc if s > 0 else vs
+    transport = -((v_e * e + v_w * w) * cx + (v_n * n + v_s * s) * cy)
+    outflow = (out_e + out_w) * cx + (out_n + out_s) * cy
+    v_new = (vc + dt * (transport + fc)) / (1.0 + dt_exchange)
+    du = dt_exchange * v_new
+    return uc + du, v_new, outflow + gamma * _max(excess, 0.0), du
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _edge(j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs):
+def _edge(j, i, u, v, f, mask, cx, cy, inv_hx, inv_hy, alpha, gamma, dt, maxabs, jn, js, hn, hs):
     """_node at a node of the first or last column (a missing neighbour is a wall)."""
     nx = u.shape[1]
     ie = i + 1 if i < nx - 1 else i
     iw = i - 1 if i > 0 else i
     m = float(mask[j, i])
-    oe = m * mask[j, ie] * (1.0 if i < nx - 1 else 0.0)
-    ow = m * mask[j, iw] * (1.0 if i > 0 else 0.0)
-    on = m * hn * mask[jn, i]
-    os = m * hs * mask[js, i]
+    uc = u[j, i]
+    e = (uc - u[j, ie]) * (m * mask[j, ie] * (1.0 if i < nx - 1 else 0.0))
+    w = (uc - u[j, iw]) * (m * mask[j, iw] * (1.0 if i > 0 else 0.0))
+    n = (uc - u[jn, i]) * (m * hn * mask[jn, i])
+    s = (uc - u[js, i]) * (m * hs * mask[js, i])
     return _node(
-        u[j, i], v[j, i], u[j, ie], u[j, iw], u[jn, i], u[js, i], v[j, ie], v[j, iw], v[jn, i], v[js, i],
-        oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+        uc, v[j, i], e, w, n, s, v[j, ie], v[j, iw], v[jn, i], v[js, i], f[j, i], cx[i], cy,
+        inv_hx, inv_hy, alpha, gamma, dt, maxabs,
     )  # fmt: skip
 
 
@@ -414,20 +426,6 @@ _KEY_NEG_INF = np.int64(_NEG_INF_BITS ^ ((_NEG_INF_BITS >> 63) & _LOW_BITS))
 _KEY_POS_INF = np.int64(_POS_INF_BITS)
 
 
-_EXPONENT_BITS = np.int64(0x7FF0000000000000)
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _finite(x):
-    """Whether a double is finite, from its exponent bits.
-
-    (np.isfinite, measured, returned True for a NaN sum inside the fast-math row
-    function, which then missed a blow-up; integer bits leave the compiler nothing to
-    assume.)
-    """
-    return (_bits(x) & _EXPONENT_BITS) != _EXPONENT_BITS
-
-
 @numba.njit(inline="always", error_model="numpy")
 def _imax(a, b):
     return a if a > b else b
@@ -438,30 +436,62 @@ def _imin(a, b):
     return a if a < b else b
 
 
-@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _row_extremes(rate, du, v, mask, n, stats):
-    """The extremes of one row into stats: max rate, min/max δu and v over the active nodes.
+@numba.njit(inline="always", error_model="numpy")
+def _no_keys():
+    """The extremes of no node, as (rate bits, δu low, δu high, v low, v high) order keys.
 
-    One pass over the row's scratch values (in cache), through the integer order keys
-    of the values (:func:`_order_key`), which the compiler vectorises.
+    Rates are ≥ 0 (0 at inactive nodes): their bits order like them and start at 0. An
+    empty row's maxima are −∞, its minima +∞, as numpy's.
     """
-    rate_bits = np.int64(0)  # rates are ≥ 0 (0 at inactive nodes): their bits order like them
-    du_low, du_high = _KEY_POS_INF, _KEY_NEG_INF
-    v_low, v_high = _KEY_POS_INF, _KEY_NEG_INF
-    for i in range(n):
-        active = mask[i] != 0
-        rate_bits = _imax(rate_bits, _bits(rate[i]))
-        key = _order_key(_bits(du[i]))
-        du_low = _imin(du_low, key if active else _KEY_POS_INF)
-        du_high = _imax(du_high, key if active else _KEY_NEG_INF)
-        key = _order_key(_bits(v[i]))
-        v_low = _imin(v_low, key if active else _KEY_POS_INF)
-        v_high = _imax(v_high, key if active else _KEY_NEG_INF)
+    return np.int64(0), _KEY_POS_INF, _KEY_NEG_INF, _KEY_POS_INF, _KEY_NEG_INF
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _take(keys, rate, du, v, active):
+    """The extremes ``keys`` with one node's rate, δu and new v taken in (δu and v if active).
+
+    Integer order keys (:func:`_order_key`): the compiler vectorises integer minima and
+    maxima beside the node update, not floating-point ones that must keep NaN.
+    """
+    rate_bits, du_low, du_high, v_low, v_high = keys
+    key = _order_key(_bits(du))
+    du_low = _imin(du_low, key if active else _KEY_POS_INF)
+    du_high = _imax(du_high, key if active else _KEY_NEG_INF)
+    key = _order_key(_bits(v))
+    v_low = _imin(v_low, key if active else _KEY_POS_INF)
+    v_high = _imax(v_high, key if active else _KEY_NEG_INF)
+    return _imax(rate_bits, _bits(rate)), du_low, du_high, v_low, v_high
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _take_columns(lo, hi, rate, du, v, mask, keys):
+    """The extremes ``keys`` with columns [lo, hi) of a row's scratch values taken in."""
+    first = max(lo, 0)  # i ≥ 0 known to the compiler: no negative-index wraparound, SIMD
+    for k in range(max(hi - first, 0)):
+        i = first + k
+        keys = _take(keys, rate[i], du[i], v[i], mask[i] != 0)
+    return keys
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _write_extremes(keys, stats):
+    """The extremes of a row into its stats: max rate, min/max δu and v, and NOT_FINITE.
+
+    Not finite: a NaN's key lies above +∞'s or below −∞'s, so the extremes of δu and v
+    show any NaN or infinity among them. That covers the new u = u + δu too: a
+    non-finite u makes the node's own drops, hence its transport and new v, NaN or
+    infinite (0·∞ is NaN: no wall factor or zero Δt hides it). Not covered: a new u
+    that overflows from finite u and δu (|u| near 1.8e308).
+    """
+    rate_bits, du_low, du_high, v_low, v_high = keys
     stats[OUTFLOW_MAX] = _double(rate_bits)
     stats[DU_MIN] = _double(_order_key(du_low))
     stats[DU_MAX] = _double(_order_key(du_high))
     stats[V_MIN] = _double(_order_key(v_low))
     stats[V_MAX] = _double(_order_key(v_high))
+    # A row without active nodes keeps the start keys, +∞ low and −∞ high: finite.
+    finite = du_low > _KEY_NEG_INF and du_high < _KEY_POS_INF and v_low > _KEY_NEG_INF and v_high < _KEY_POS_INF
+    stats[NOT_FINITE] = 0.0 if finite else 1.0
 
 
 @numba.njit(error_model="numpy")
@@ -523,26 +553,29 @@ def _spans_of_overload(mask, spans):
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _masked_columns(
-    i0, i1, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+    i0, i1, j, jn, js, hn, hs, cy, u, v, f, mask, cx, ext_x, inv_hx, inv_hy, alpha, gamma, dt, maxabs,
     u_out, v_out, s_rate, s_du,
 ):  # fmt: skip
-    """Columns [i0, i1) of row j (interior ones), walls from the mask; returns Σ δu, Σ δu·ext_x, Σ (u + v)."""
+    """Columns [i0, i1) of row j (interior ones), walls from the mask; returns Σ δu and Σ δu·ext_x.
+
+    The rate (0 at inactive nodes) and δu of each node go to the scratch rows s_rate and
+    s_du, for :func:`_take_columns`.
+    """
     du_sum = 0.0
     du_vol = 0.0
-    check = 0.0
     first = max(i0, 1)  # i ≥ 1 known to the compiler: no negative-index wraparound, SIMD
     for k in range(max(i1 - first, 0)):
         i = first + k
         m = float(mask[j, i])
-        oe = m * mask[j, i + 1]
-        ow = m * mask[j, i - 1]
-        on = m * hn * mask[jn, i]
-        os = m * hs * mask[js, i]
         uc = u[j, i]
         vc = v[j, i]
-        u_new, v_new, rate, du = _node(
-            uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
-            oe, ow, on, os, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+        e = (uc - u[j, i + 1]) * (m * mask[j, i + 1])
+        w = (uc - u[j, i - 1]) * (m * mask[j, i - 1])
+        n = (uc - u[jn, i]) * (m * hn * mask[jn, i])
+        s = (uc - u[js, i]) * (m * hs * mask[js, i])
+        _, v_new, rate, du = _node(
+            uc, vc, e, w, n, s, v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i], f[j, i], cx[i], cy,
+            inv_hx, inv_hy, alpha, gamma, dt, maxabs,
         )  # fmt: skip
         du *= m
         v_new = vc + m * (v_new - vc)
@@ -552,53 +585,49 @@ def _masked_columns(
         s_du[i] = du
         du_sum += du
         du_vol += du * ext_x[i]
-        check += u_new * m + v_new
-    return du_sum, du_vol, check
+    return du_sum, du_vol
 
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _open_columns(
-    i0, i1, j, jn, js, iey, u, v, f, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
-    u_out, v_out, s_rate, s_du,
-):  # fmt: skip
-    """Columns [i0, i1) of row j where the node and its four neighbours are active (no mask)."""
+def _open_columns(i0, i1, j, jn, js, cy, u, v, f, cx, ext_x, inv_hx, inv_hy, alpha, gamma, dt, maxabs, u_out, v_out):
+    """Columns [i0, i1) of row j where the node and its four neighbours are active (no mask).
+
+    Returns Σ δu, Σ δu·ext_x and the extremes keys of the columns (:func:`_take`, in
+    the loop: no scratch rows, no second pass).
+    """
     du_sum = 0.0
     du_vol = 0.0
-    check = 0.0
+    keys = _no_keys()
     first = max(i0, 1)  # i ≥ 1 known to the compiler: no negative-index wraparound, SIMD
     for k in range(max(i1 - first, 0)):
         i = first + k
         uc = u[j, i]
-        vc = v[j, i]
         u_new, v_new, rate, du = _node(
-            uc, vc, u[j, i + 1], u[j, i - 1], u[jn, i], u[js, i], v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i],
-            1.0, 1.0, 1.0, 1.0, f[j, i], inv_ext_x[i], iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+            uc, v[j, i], uc - u[j, i + 1], uc - u[j, i - 1], uc - u[jn, i], uc - u[js, i],
+            v[j, i + 1], v[j, i - 1], v[jn, i], v[js, i], f[j, i], cx[i], cy, inv_hx, inv_hy, alpha, gamma, dt, maxabs,
         )  # fmt: skip
         u_out[j, i] = u_new
         v_out[j, i] = v_new
-        s_rate[i] = rate
-        s_du[i] = du
         du_sum += du
         du_vol += du * ext_x[i]
-        check += u_new + v_new
-    return du_sum, du_vol, check
+        keys = _take(keys, rate, du, v_new, True)
+    return du_sum, du_vol, keys
 
 
-@numba.njit(fastmath=FASTMATH, error_model="numpy")
-def _row_conservative(
-    j, start, stop, u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _row(
+    j, start, stop, u, v, f, mask, cx, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
     u_out, v_out, stats, s_rate, s_du,
 ):  # fmt: skip
     """Update row j with the conservative transport and write its statistics to stats[j].
 
-    The interior columns run in branch-free loops that the compiler vectorises, the
-    sums included: the open span [start, stop) of the row (:func:`open_spans`) without
-    a mask, the columns on either side of it with one (walls); the two end columns go
-    through :func:`_edge`. The extremes go
-    through two scratch rows of length Nx — the rate (0 at inactive nodes) and δu of
-    each node — and the new row of v, in one more pass (:func:`_row_extremes`; the
-    compiler vectorises neither those reductions inside the main loop nor any of this
-    through 2D arrays).
+    The interior columns run in branch-free loops that the compiler vectorises, sums
+    and extremes included: the open span [start, stop) of the row (:func:`open_spans`)
+    without a mask, the columns on either side of it with one (walls); the two end
+    columns go through :func:`_edge`. Beside walls the extremes go through the scratch
+    rows s_rate and s_du, and the new row of v, in one more pass over those columns
+    (:func:`_take_columns`): the masked choice of each key does not vectorise inside
+    the node loop.
     """
     ny, nx = u.shape
     jn = min(j + 1, ny - 1)
@@ -606,49 +635,59 @@ def _row_conservative(
     hn = 1.0 if j < ny - 1 else 0.0
     hs = 1.0 if j > 0 else 0.0
     iey = inv_ext_y[j]
-    du_sum = 0.0
-    du_vol = 0.0
-    check = 0.0
+    cy = beta * inv_hy * iey
+    du_sum, du_vol, keys = _open_columns(
+        start, stop, j, jn, js, cy, u, v, f, cx, ext_x, inv_hx, inv_hy, alpha, gamma, dt, maxabs, u_out, v_out
+    )
     for i in range(0, nx, max(nx - 1, 1)):  # the two end columns (one if Nx = 1)
         m = float(mask[j, i])
-        u_new, v_new, rate, du = _edge(
-            j, i, u, v, f, mask, inv_ext_x, iey, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs, jn, js, hn, hs
+        _, v_new, rate, du = _edge(
+            j, i, u, v, f, mask, cx, cy, inv_hx, inv_hy, alpha, gamma, dt, maxabs, jn, js, hn, hs
         )
         du *= m
         v_new = v[j, i] + m * (v_new - v[j, i])
         u_out[j, i] = u[j, i] + du
         v_out[j, i] = v_new
-        s_rate[i] = rate * m
-        s_du[i] = du
         du_sum += du
         du_vol += du * ext_x[i]
-        check += u_out[j, i] + v_new
-    sums = _masked_columns(
-        1, start, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt,
-        maxabs, u_out, v_out, s_rate, s_du,
-    )  # fmt: skip
-    du_sum += sums[0]
-    du_vol += sums[1]
-    check += sums[2]
-    sums = _open_columns(
-        start, stop, j, jn, js, iey, u, v, f, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma, dt,
-        maxabs, u_out, v_out, s_rate, s_du,
-    )  # fmt: skip
-    du_sum += sums[0]
-    du_vol += sums[1]
-    check += sums[2]
-    sums = _masked_columns(
-        stop, nx - 1, j, jn, js, hn, hs, iey, u, v, f, mask, inv_ext_x, ext_x, inv_hx, inv_hy, alpha, beta, gamma,
-        dt, maxabs, u_out, v_out, s_rate, s_du,
-    )  # fmt: skip
-    du_sum += sums[0]
-    du_vol += sums[1]
-    check += sums[2]
-    _row_extremes(s_rate, s_du, v_out[j], mask[j], nx, stats[j])
+        keys = _take(keys, rate * m, du, v_new, m != 0)
+    for lo, hi in ((1, start), (stop, nx - 1)):
+        sums = _masked_columns(
+            lo, hi, j, jn, js, hn, hs, cy, u, v, f, mask, cx, ext_x, inv_hx, inv_hy, alpha, gamma, dt, maxabs,
+            u_out, v_out, s_rate, s_du,
+        )  # fmt: skip
+        du_sum += sums[0]
+        du_vol += sums[1]
+        keys = _take_columns(lo, hi, s_rate, s_du, v_out[j], mask[j], keys)
+    _write_extremes(keys, stats[j])
     stats[j, DU_SUM] = du_sum
-    # A NaN or an infinity anywhere in the row makes the sum non-finite.
-    stats[j, NOT_FINITE] = 0.0 if _finite(check) else 1.0
     stats[j, DU_VOLUME] = du_vol / iey
+
+
+def _row_function(maxabs):
+    """The compiled row update (:func:`_row`) for one slope formula, ``maxabs`` a constant in it.
+
+    A choice of formula made inside the loops would compute both and select between
+    them (a sixth of the open span's instructions); a branch between two inlined copies
+    of the loops inside one function would cost reference-count updates of the arrays
+    at every row.
+    """
+
+    @numba.njit(fastmath=FASTMATH, error_model="numpy")
+    def row(
+        j, start, stop, u, v, f, mask, cx, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt,
+        u_out, v_out, stats, s_rate, s_du,
+    ):  # fmt: skip
+        _row(
+            j, start, stop, u, v, f, mask, cx, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta, gamma, dt, maxabs,
+            u_out, v_out, stats, s_rate, s_du,
+        )  # fmt: skip
+
+    return row
+
+
+_row_godunov = _row_function(False)
+_row_maxabs = _row_function(True)
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -753,13 +792,23 @@ def _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out
     alpha, beta, gamma, dt = params[ALPHA], params[BETA], params[GAMMA], params[DT]
     maxabs = params[SLOPE] == 1
     if params[TRANSPORT] == 0:
+        # Per column, once per call: the x-extents (for Σ|cell|δu) and β/(h_x|cell_x|).
+        # (A grid's interior extents are all h only up to round-off, so one constant
+        # for the open span would not be the numpy twin's numbers.)
         ext_x = 1.0 / inv_ext_x
+        cx = beta * inv_hx * inv_ext_x
         s_rate, s_du = np.empty(nx), np.empty(nx)
         for j in range(start, stop):
-            _row_conservative(
-                j, spans[j, 0], spans[j, 1], u, v, f, mask, inv_ext_x, ext_x, inv_ext_y, inv_hx, inv_hy,
-                alpha, beta, gamma, dt, maxabs, u_out, v_out, stats, s_rate, s_du,
-            )  # fmt: skip
+            if maxabs:
+                _row_maxabs(
+                    j, spans[j, 0], spans[j, 1], u, v, f, mask, cx, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta,
+                    gamma, dt, u_out, v_out, stats, s_rate, s_du,
+                )  # fmt: skip
+            else:
+                _row_godunov(
+                    j, spans[j, 0], spans[j, 1], u, v, f, mask, cx, ext_x, inv_ext_y, inv_hx, inv_hy, alpha, beta,
+                    gamma, dt, u_out, v_out, stats, s_rate, s_du,
+                )  # fmt: skip
     else:
         for j in range(start, stop):
             _row_node(
