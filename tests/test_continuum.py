@@ -10,9 +10,10 @@ from siloheap.solvers import stability as st
 from siloheap.solvers.continuum import continuum_stability, operator
 
 
-def box_case(intensity, h=0.01):
+def box_case(intensity, h=0.01, material=None):
     """The 1D box of docs/stability.md: f on [0.4, 0.6], c = intensity / 5."""
-    return sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], intensity)], h=h)
+    material = material or sh.Material()
+    return sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], intensity)], h=h, material=material)
 
 
 def cylinder(intensity=1.0, h=0.05):
@@ -27,15 +28,16 @@ def test_eigenvalues_converge_at_first_order_in_the_cells():
     assert np.all(np.abs(orders - 1.0) < 0.1), orders
 
 
-def test_1d_continuum_is_the_limit_of_the_grid_eigenvalues():
+@pytest.mark.parametrize("material", [sh.Material(), sh.Material(1.2, 2.0, 0.5)])
+def test_1d_continuum_is_the_limit_of_the_grid_eigenvalues(material):
     """Two independent codes: the grid's analytic Jacobian at h = 0.01, 0.005, extrapolated
     at first order, and the continuum's cell-centred operator, extrapolated likewise."""
     grid = []
     for h in (0.01, 0.005):
-        result = st.stability(box_case(2.5, h), modes=1)
+        result = st.stability(box_case(2.5, h, material), modes=1)
         grid.append(complex(result.sigma, abs(result.eigenvalues[0].imag)))
     grid_limit = 2 * grid[1] - grid[0]
-    row = continuum_stability(box_case(2.5)).rows[0]
+    row = continuum_stability(box_case(2.5, material=material)).rows[0]
     # Each extrapolation moves by < 2e-4 between successive pairs of discretisations.
     assert abs(row.sigma - grid_limit.real) < 1e-3
     assert abs(row.omega - grid_limit.imag) < 5e-3
