@@ -95,6 +95,7 @@ def test_summary_is_json_ready():
         (cylinder(), {"orders": (-1,)}, "orders"),
         (cylinder(), {"orders": (1.5,)}, "orders"),
         (cylinder(), {"orders": ()}, "orders"),
+        (cylinder(), {"orders": (401,)}, "orders"),
         (cylinder(), {"cells": (100,)}, "cells"),
         (cylinder(), {"cells": (200, 100)}, "cells"),
         (cylinder(), {"cells": (1000, 2000)}, "cells"),
@@ -133,6 +134,8 @@ def test_cli_reports_the_continuum_modes(write_case, capsys):
     assert main(["stability", str(path), "--continuum", "--orders", "0:3"]) == 0
     text = capsys.readouterr().out
     assert "orders 0–3: stable" in text and len(text.splitlines()) == 7
+    assert main(["stability", str(path), "--continuum", "--orders", "2,30"]) == 0
+    assert "unstable at 1 of them (the lowest: order 30)" in capsys.readouterr().out
     for args in (["--orders", "1:3"], ["--continuum", "--scan"], ["--continuum", "--orders", "3:1"]):
         assert main(["stability", str(path), *args]) == 2
         err = capsys.readouterr().err

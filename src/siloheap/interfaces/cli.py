@@ -450,7 +450,7 @@ def _continuum_stability(case, args):
     else:
         scanned = "orders " + ", ".join(map(str, orders))
     unstable = result.unstable_orders
-    verdict = f"unstable at {len(unstable)} of them, from order {unstable[0]} on" if unstable else "stable"
+    verdict = f"unstable at {len(unstable)} of them (the lowest: order {unstable[0]})" if unstable else "stable"
     print(f"continuum stability of the similarity state of {args.case} (c = {result.c:.6g}), {scanned}: {verdict}")
     lead = result.leading
     print(f"  leading: order {lead.order}, sigma = {lead.sigma:.4g}, omega = {lead.omega:.4g}")

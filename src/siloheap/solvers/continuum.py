@@ -255,7 +255,8 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
         A 1D silo with any steady source, or a disk with a steady source radially
         symmetric about its centre (no point source at the centre).
     orders : iterable of int, optional
-        Angular orders m (default :data:`DEFAULT_ORDERS` on a disk, (0,) in 1D).
+        Angular orders m (default :data:`DEFAULT_ORDERS` on a disk, (0,) in 1D), at most
+        half the finest number of cells.
     cells : tuple of int
         Increasing numbers of cells, each at least 8; σ and ω are extrapolated from the
         last two (which should double).
@@ -281,6 +282,9 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
         raise CaseError(
             "cells", f"expected increasing numbers of cells, the first in [8, {DENSE_MAX_CELLS}], got {list(cells)}"
         )
+    resolved = cells[-1] // 2
+    if max(orders) > resolved:
+        raise CaseError("orders", f"an order above {resolved} is not resolved on {cells[-1]} cells (got {max(orders)})")
     result = ContinuumStability(c=base.c, cells=cells)
     ratio = cells[-1] / cells[-2]
     for m in orders:
