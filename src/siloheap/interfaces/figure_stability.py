@@ -184,3 +184,35 @@ def figure_unstable_modes(out, quick=False):
 
 #: The figures of this module, in order.
 FIGURES = (figure_sigma_of_c, figure_unstable_modes)
+
+
+#: Intensities of the cylinder's inlet in :func:`figure_continuum_orders` (c = 0.09 I).
+CYLINDER_INTENSITIES = (1.0, 0.5, 0.2)
+
+
+def figure_continuum_orders(out, quick=False):
+    """σ(m) of the continuum on the cylinder, per angular order, at three inlet intensities.
+
+    The unit disk with f = I on B(0, 0.3) (c = 0.09 I), linearised about the exact radial
+    similarity solution (docs/stability.md §6): at I = 1 the waves along the wall grow
+    from m = 18 on, at I = 0.5 from m ≈ 65, at I = 0.2 no order up to 100 grows.
+    """
+    from ..solvers.continuum import continuum_stability
+
+    plotting = _plotting()
+    orders = tuple(range(0, 101, 10)) if quick else tuple(range(0, 101))
+    cells = (50, 100, 200) if quick else (100, 200, 400, 800)
+    fig = plotting.figure(figsize=(6, 4))
+    ax = fig.subplots()
+    data = []
+    for intensity in CYLINDER_INTENSITIES:
+        case = Case(silo=Disk(1.0), source=[Ball([0.0, 0.0], 0.3, intensity)], h=0.05)
+        result = continuum_stability(case, orders=orders, cells=cells)
+        data.append({"intensity": intensity, **result.to_dict()})
+        ax.plot(orders, [row.sigma for row in result.rows], ".-", ms=3, label=f"c = {result.c:g}")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_title("cylinder, central inlet: the continuum's modes", fontsize=9)
+    plotting.label_profile(ax, "angular order m", "σ (leading growth rate)", legend=True, fontsize=7)
+    path = Path(out) / "fig_continuum_orders.png"
+    plotting.save(fig, path)
+    return [path, _write_json(out, "continuum_orders.json", data)]
