@@ -385,7 +385,8 @@ def test_disk_runs_stop_within_one_and_a_half_times_the_coarsest(h):
     conserved to round-off, v ≥ 0, and the growth rate Σ|C_i| δu / (Δt |Ω_h|) at the stop is the mean
     intensity c_h = ∫ f / |Ω_h| of the meshed silo. Measured t_stop = 16.9, 18.1, 22.6 at h = 0.05, 0.025,
     0.0125 (on the masked grid 24.3, 27.6, 52.4): it still grows, because the last decade of the spread
-    is carried by non-radial modes near the wall whose decay falls with h (docs/mesh-evolution.md)."""
+    is carried by waves along the wall that the continuum does not damp — from angular order 18 on they
+    grow (docs/stability.md §6) — and that the scheme damps less as h falls."""
     run = disk_run(h)
     coarse = disk_run(DISK_H[0])
     assert run["converged"]
