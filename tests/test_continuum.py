@@ -94,6 +94,7 @@ def test_summary_is_json_ready():
         (box_case(1.0), {"orders": (1,)}, "orders"),
         (cylinder(), {"orders": (-1,)}, "orders"),
         (cylinder(), {"orders": (1.5,)}, "orders"),
+        (cylinder(), {"orders": ("2",)}, "orders"),
         (cylinder(), {"orders": ()}, "orders"),
         (cylinder(), {"orders": (401,)}, "orders"),
         (cylinder(), {"cells": (100,)}, "cells"),

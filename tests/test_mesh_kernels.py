@@ -354,13 +354,13 @@ DISK_H = [0.05, 0.025, 0.0125]
 _RUNS = {}
 
 
-def disk_run(h, t_end=None):
-    """The run on the unit disk, central ball r = 0.3, intensity 1, α = β = γ = 1 (c = 0.09), to the
-    similarity criterion (or to t_end), and its errors against the radial exact solution at every node,
-    wall nodes included (cached)."""
-    key = (h, t_end)
+def disk_run(h, t_end=None, source=CENTRAL_BALL):
+    """The run on the unit disk, by default with the central ball r = 0.3, intensity 1, α = β = γ = 1
+    (c = 0.09), to the similarity criterion (or to t_end), and its errors against the radial exact
+    solution at every node, wall nodes included (cached)."""
+    key = (h, t_end, tuple(term.intensity for term in source))
     if key not in _RUNS:
-        stepper = MeshStepper(DISK, h, CENTRAL_BALL)
+        stepper = MeshStepper(DISK, h, source)
         run = relax(stepper) if t_end is None else relax(stepper, tol=-1.0, t_max=t_end)
         r = np.linalg.norm(stepper.points, axis=1)
         U, V, c = similarity_radial(stepper.source, 1.0, np.zeros(2), stepper.material, r)
@@ -441,21 +441,9 @@ def test_cylinder_at_h_00625_does_not_settle_as_the_continuum_predicts():
     assert run["first_below"] is None and run["spread"] > TOL
 
 
+#: f = 0.2 on the central ball (c = 0.018): stable at every angular order up to 100 in the continuum
+#: (docs/stability.md §6).
 GENTLE_BALL = [sh.Ball([0.0, 0.0], 0.3, 0.2)]
-_GENTLE = {}
-
-
-def gentle_run(h):
-    """The unit disk with f = 0.2 on the central ball (c = 0.018): stable at every angular order up to
-    100 in the continuum (docs/stability.md §6). Run to the similarity criterion (cached)."""
-    if h not in _GENTLE:
-        stepper = MeshStepper(DISK, h, GENTLE_BALL)
-        run = relax(stepper, t_max=200.0)
-        r = np.linalg.norm(stepper.points, axis=1)
-        U, V, _ = similarity_radial(stepper.source, 1.0, np.zeros(2), stepper.material, r)
-        run.update(stepper=stepper, u_err=np.abs(run["u"] - run["u"].min() - U).max(), v_err=np.abs(run["v"] - V).max())
-        _GENTLE[h] = run
-    return _GENTLE[h]
 
 
 @pytest.mark.parametrize(
@@ -467,7 +455,7 @@ def test_stable_cylinder_stops_at_the_same_time_on_every_mesh(h):
     errors against the radial exact solution, walls included, fall at first order: U 2.5e-3, 1.3e-3,
     6.6e-4, 3.2e-4 (orders 0.99, 0.95, 1.04), V 3.6e-3, 1.9e-3, 1.0e-3, 5.2e-4 (0.89, 0.92, 0.97).
     Mass conserved, v ≥ 0."""
-    run, coarse = gentle_run(h), gentle_run(0.05)
+    run, coarse = disk_run(h, source=GENTLE_BALL), disk_run(0.05, source=GENTLE_BALL)
     assert run["converged"] and run["t"] <= 1.5 * coarse["t"]
     stepper = run["stepper"]
     assert abs(stepper.mass(run["u"], run["v"]) - run["poured"]) < 1e-12 * run["poured"]

@@ -34,6 +34,7 @@ References
 docs/stability.md §6.
 """
 
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -273,7 +274,9 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
     """
     base = _base(case)
     orders = (DEFAULT_ORDERS if base.radial else (0,)) if orders is None else tuple(orders)
-    if not orders or any(isinstance(m, bool) or int(m) != m or m < 0 for m in orders):
+    if not orders or any(
+        not isinstance(m, numbers.Real) or isinstance(m, bool) or int(m) != m or m < 0 for m in orders
+    ):
         raise CaseError("orders", f"expected non-negative integers, got {list(orders)}")
     if not base.radial and any(m != 0 for m in orders):
         raise CaseError("orders", "a 1D silo has only the order 0")

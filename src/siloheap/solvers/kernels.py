@@ -78,6 +78,7 @@ __all__ = [
     "step_parallel",
     "PARALLEL_MIN_NODES",
     "stability_rate",
+    "combine_stats",
 ]
 
 
@@ -154,6 +155,39 @@ def _reduce_rows_numpy(stats):
         total[k] = rows[:, k].sum()
 
 
+@numba.njit(inline="always", error_model="numpy")
+def _max(a, b):
+    """The larger of a and b, a bare select (floats or integers).
+
+    numba's max() handles NaN with branches that stop the SIMD loop; the compiler
+    vectorises a select.
+    """
+    return a if a > b else b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _min(a, b):
+    """The smaller of a and b, a bare select (see :func:`_max`)."""
+    return a if a < b else b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def combine_stats(total, part):
+    """Take the statistics ``part`` (of some rows or nodes) into ``total``, in place.
+
+    Shared by the grid's rows and the mesh's chunks: maxima, minima and sums by the
+    columns of :data:`STATS`.
+    """
+    total[OUTFLOW_MAX] = _max(total[OUTFLOW_MAX], part[OUTFLOW_MAX])
+    total[DU_MIN] = _min(total[DU_MIN], part[DU_MIN])
+    total[DU_MAX] = _max(total[DU_MAX], part[DU_MAX])
+    total[DU_SUM] += part[DU_SUM]
+    total[V_MIN] = _min(total[V_MIN], part[V_MIN])
+    total[NOT_FINITE] = _max(total[NOT_FINITE], part[NOT_FINITE])
+    total[DU_VOLUME] += part[DU_VOLUME]
+    total[V_MAX] = _max(total[V_MAX], part[V_MAX])
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _reduce_rows(stats):
     """Compiled twin of :func:`_reduce_rows_numpy`."""
@@ -161,15 +195,7 @@ def _reduce_rows(stats):
     total = stats[ny]
     total[:] = stats[0]
     for j in range(1, ny):
-        row = stats[j]
-        total[OUTFLOW_MAX] = max(total[OUTFLOW_MAX], row[OUTFLOW_MAX])
-        total[DU_MIN] = min(total[DU_MIN], row[DU_MIN])
-        total[DU_MAX] = max(total[DU_MAX], row[DU_MAX])
-        total[DU_SUM] += row[DU_SUM]
-        total[V_MIN] = min(total[V_MIN], row[V_MIN])
-        total[NOT_FINITE] = max(total[NOT_FINITE], row[NOT_FINITE])
-        total[DU_VOLUME] += row[DU_VOLUME]
-        total[V_MAX] = max(total[V_MAX], row[V_MAX])
+        combine_stats(total, stats[j])
 
 
 def _differences(u, mask, inv_h, axis):
@@ -323,12 +349,6 @@ def step_parallel(threads, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v
 
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
-def _max(a, b):
-    # A bare select: numba's max() handles NaN with branches that stop the SIMD loop.
-    return a if a > b else b
-
-
-@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
 def _node(uc, vc, e, w, n, s, ve, vw, vn, vs, fc, cx, cy, inv_hx, inv_hy, alpha, gamma, dt, maxabs):
     """Conservative upwind update of one node, branch-free.
 
@@ -427,16 +447,6 @@ _KEY_POS_INF = np.int64(_POS_INF_BITS)
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _imax(a, b):
-    return a if a > b else b
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _imin(a, b):
-    return a if a < b else b
-
-
-@numba.njit(inline="always", error_model="numpy")
 def _no_keys():
     """The extremes of no node, as (rate bits, δu low, δu high, v low, v high) order keys.
 
@@ -455,12 +465,12 @@ def _take(keys, rate, du, v, active):
     """
     rate_bits, du_low, du_high, v_low, v_high = keys
     key = _order_key(_bits(du))
-    du_low = _imin(du_low, key if active else _KEY_POS_INF)
-    du_high = _imax(du_high, key if active else _KEY_NEG_INF)
+    du_low = _min(du_low, key if active else _KEY_POS_INF)
+    du_high = _max(du_high, key if active else _KEY_NEG_INF)
     key = _order_key(_bits(v))
-    v_low = _imin(v_low, key if active else _KEY_POS_INF)
-    v_high = _imax(v_high, key if active else _KEY_NEG_INF)
-    return _imax(rate_bits, _bits(rate)), du_low, du_high, v_low, v_high
+    v_low = _min(v_low, key if active else _KEY_POS_INF)
+    v_high = _max(v_high, key if active else _KEY_NEG_INF)
+    return _max(rate_bits, _bits(rate)), du_low, du_high, v_low, v_high
 
 
 @numba.njit(inline="always", error_model="numpy")

@@ -56,7 +56,21 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, STATS, V_MAX, V_MIN, StepStats
+from .kernels import (
+    DU_MAX,
+    DU_MIN,
+    DU_SUM,
+    DU_VOLUME,
+    NOT_FINITE,
+    OUTFLOW_MAX,
+    STATS,
+    V_MAX,
+    V_MIN,
+    StepStats,
+    _max,
+    _min,
+    combine_stats,
+)
 
 __all__ = ["DualArrays", "StepStats", "STATS", "N_STATS", "slope_numpy", "step_numpy", "numba_step", "stability_rate"]
 
@@ -196,16 +210,6 @@ def numba_step(n_nodes):
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _max(a, b):
-    return a if a > b else b
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _min(a, b):
-    return a if a < b else b
-
-
-@numba.njit(inline="always", error_model="numpy")
 def _node(i, u, v, ptr, node, trans, inv_len, cosine, partner):
     """Σ_j T_ij v_up (u_j − u_i), Σ_out T_ij (u_i − u_j) and |Du|² at node i.
 
@@ -285,15 +289,7 @@ def _reduce(partial, stats):
     """Combine the statistics of the chunks (rows of partial) into stats."""
     stats[:] = partial[0]
     for c in range(1, partial.shape[0]):
-        row = partial[c]
-        stats[OUTFLOW_MAX] = _max(stats[OUTFLOW_MAX], row[OUTFLOW_MAX])
-        stats[DU_MIN] = _min(stats[DU_MIN], row[DU_MIN])
-        stats[DU_MAX] = _max(stats[DU_MAX], row[DU_MAX])
-        stats[DU_SUM] += row[DU_SUM]
-        stats[V_MIN] = _min(stats[V_MIN], row[V_MIN])
-        stats[NOT_FINITE] = _max(stats[NOT_FINITE], row[NOT_FINITE])
-        stats[DU_VOLUME] += row[DU_VOLUME]
-        stats[V_MAX] = _max(stats[V_MAX], row[V_MAX])
+        combine_stats(stats, partial[c])
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
