@@ -4,14 +4,14 @@
 (:meth:`siloheap.solvers.stepper.Stepper.stability_rate`). A step whose own rate
 shows Δt · rate > 1 is rejected, and repeated with the smaller Δt. A step that would
 pass a target time (a snapshot, t_max) is shortened to land on it exactly. A Δt
-below ``DT_MIN_RTOL`` of the time scale means the layers are blowing up.
+below ``DT_MIN_RTOL`` of the time scale means the layers are blowing up. The rule
+itself is compiled (:func:`siloheap.solvers.kernels.propose_step`), so that a block
+of steps taken inside the grid's compiled code follows it bit for bit.
 
 References
 ----------
 docs/method.md §5.4.
 """
-
-import math
 
 __all__ = ["TimeStepController", "TIME_RTOL", "DT_MIN_RTOL"]
 
@@ -35,13 +35,20 @@ class TimeStepController:
     """
 
     def __init__(self, safety, targets, scale):
+        from .kernels import propose_step  # numba is loaded by the first run, not by the import
+
+        self._propose = propose_step
         self.safety = safety
         self.targets = sorted(set(targets))
         self.scale = max(scale, 1.0)
+        #: The tolerances in time units: times closer than time_tol are equal, a Δt not
+        #: above dt_min is a collapse.
+        self.time_tol = TIME_RTOL * self.scale
+        self.dt_min = DT_MIN_RTOL * self.scale
 
     def next_target(self, t):
         """The first target after t."""
-        return next(s for s in self.targets if s > t + TIME_RTOL * self.scale)
+        return next(s for s in self.targets if s > t + self.time_tol)
 
     def propose(self, t, rate, target):
         """Δt for a step from t at this stability rate, and whether it lands on target.
@@ -52,12 +59,7 @@ class TimeStepController:
             NaN when the step has collapsed below ``DT_MIN_RTOL`` of the time scale.
         landing : bool
         """
-        dt = self.safety / rate
-        if not dt > DT_MIN_RTOL * self.scale:
-            return math.nan, False
-        if t + dt >= target - TIME_RTOL * self.scale:
-            return target - t, True
-        return dt, False
+        return self._propose(float(t), float(rate), float(target), self.safety, self.time_tol, self.dt_min)
 
     @staticmethod
     def accepts(dt, rate_now):

@@ -16,6 +16,10 @@ The loop is made of parts a reader can name:
   accepted step;
 * the loop's own **stop conditions**: t ≥ ``t_max``, ``max_steps``, a wall-clock
   limit;
+* **blocks** — where every tracker gives a horizon (:meth:`Tracker.horizon
+  <siloheap.solvers.trackers.Tracker.horizon>`) and the stepper has them, the steps up
+  to it are taken in one compiled call with the same rule for Δt: the same states bit
+  for bit, without the Python side of each step (docs/performance.md §5);
 * **failure** — a non-finite value, a clearly negative v or a time step that
   collapses raises :class:`~siloheap.errors.EvolutionError` carrying the last good
   state.
@@ -39,7 +43,7 @@ from .control import TimeStepController
 from .options import SAFETY, EvolutionOptions
 from .state import State
 from .stepper import GridStepper
-from .trackers import OscillationWatch, SimilarityStop, Snapshots, StabilityCheck
+from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "SAFETY", "NEGATIVE_RTOL"]
 
@@ -178,6 +182,12 @@ class Evolution:
                 reason = self._limit_reached(state, control, start, wall_time)
                 if reason is not None:
                     break
+                steps = self._block(state, control, u_new, v_new, trackers)
+                if steps is not None:
+                    u_new, v_new = self.previous
+                    for tracker in trackers:
+                        reason = tracker.handle_steps(self, state, steps) or reason
+                    continue
                 dt, landing, target, stats, rate_now, poured = self._advance(state, control, u_new, v_new)
                 state.u, u_new = u_new, state.u
                 state.v, v_new = v_new, state.v
@@ -197,6 +207,74 @@ class Evolution:
             for tracker in trackers:
                 tracker.finalize(self, state, reason)
         return self.result(state, reason)
+
+    def _horizon(self, trackers, state):
+        """The trackers' common horizon: the earliest time, the largest spread; None if one needs every step."""
+        t, spread, v_change = math.inf, -math.inf, -math.inf
+        for tracker in trackers:
+            horizon = tracker.horizon(self, state)
+            if horizon is None:
+                return None
+            t, spread, v_change = min(t, horizon.t), max(spread, horizon.spread), max(v_change, horizon.v_change_below)
+        return Horizon(t, spread, v_change)
+
+    def _block(self, state, control, u_new, v_new, trackers):
+        """Steps from state in one compiled block, up to the trackers' horizon (docs/performance.md §5).
+
+        The state and the buffers are left as the per-step loop leaves them: the last
+        state in ``state``, the one before it in :attr:`previous`. Returns the
+        :class:`~siloheap.solvers.trackers.Steps` taken, or None when no block can
+        be taken: the stepper has none, a tracker needs every step, or the next step is
+        one the loop must take itself (its failure is then reported by
+        :meth:`_advance`).
+        """
+        from . import kernels
+
+        stepper, opts = self.stepper, self.options
+        limit = stepper.block_steps
+        if opts.max_steps is not None:
+            limit = min(limit, opts.max_steps - state.steps)
+        if limit < 2:
+            return None
+        horizon = self._horizon(trackers, state)
+        if horizon is None:
+            return None
+        c = np.empty(len(kernels.CONTROL))
+        c[kernels.C_T] = state.t
+        c[kernels.C_RATE] = state.rate if math.isfinite(state.rate) else stepper.first_rate
+        c[kernels.C_STATE_RATE] = state.rate
+        c[kernels.C_POURED] = state.poured
+        c[kernels.C_TARGET] = control.next_target(state.t)
+        c[kernels.C_SAFETY] = control.safety
+        c[kernels.C_TIME_TOL] = control.time_tol
+        c[kernels.C_DT_MIN] = control.dt_min
+        c[kernels.C_FIRST_RATE] = stepper.first_rate
+        c[kernels.C_MASS_RATE] = stepper.mass_rate(state.t)
+        c[kernels.C_AREA] = stepper.area
+        c[kernels.C_N_ACTIVE] = stepper.n_active
+        c[kernels.C_DIM] = stepper.grid.dim
+        c[kernels.C_T_UNTIL] = horizon.t
+        c[kernels.C_SPREAD_BELOW] = horizon.spread
+        c[kernels.C_V_CHANGE_BELOW] = horizon.v_change_below
+        c[kernels.C_MAX_STEPS] = limit
+        n, _ = stepper.block(state.u, state.v, u_new, v_new, c)
+        if n == 0:
+            return None
+        if n % 2:
+            state.u, u_new = u_new, state.u
+            state.v, v_new = v_new, state.v
+        self.previous = (u_new, v_new)
+        records = stepper.records[:n].copy()
+        last = records[-1]
+        state.t = float(last[kernels.R_T])
+        state.dt = float(last[kernels.R_DT])
+        state.steps += n
+        state.poured = float(last[kernels.R_POURED])
+        state.rate = float(last[kernels.R_STATE_RATE])
+        state.growth = float(last[kernels.R_GROWTH])
+        state.spread = float(last[kernels.R_SPREAD])
+        columns = records.T
+        return Steps(*(columns[kernels.RECORD.index(name)] for name in Steps._fields))
 
     def _limit_reached(self, state, control, start, wall_time):
         opts = self.options

@@ -78,7 +78,13 @@ __all__ = [
     "step_parallel",
     "PARALLEL_MIN_NODES",
     "stability_rate",
+    "propose_step",
     "combine_stats",
+    "CONTROL",
+    "RECORD",
+    "BLOCK_ENDS",
+    "block_serial",
+    "block_parallel",
 ]
 
 
@@ -112,6 +118,7 @@ def step_parameters(inv_hx, inv_hy, alpha, beta, gamma, dt, transport=0, slope=0
     return np.array([inv_hx, inv_hy, alpha, beta, gamma, dt, transport, slope], dtype=float)
 
 
+@numba.njit(cache=True, error_model="numpy")
 def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
     """The grid's stability rate: the time loop keeps Δt times it below 1.
 
@@ -123,6 +130,9 @@ def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
     * √(γαβ v_max Λ), Λ = 2 Σ_k 1/h_k², the largest eigenvalue of the grid's Laplacian
       bounded node by node — the frequency of the damped wave of flat regions, which
       the step follows stably for Δt below about 2 over it.
+
+    Compiled, so that the loop and a block of steps (:func:`block_serial`) take the
+    same Δt bit for bit.
 
     Parameters
     ----------
@@ -141,6 +151,28 @@ def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
     inv_h2 = inv_hx * inv_hx + (inv_hy * inv_hy if dim == 2 else 0.0)
     v_max = max(v_max, 0.0)
     return max(outflow_max, gamma * v_max * math.sqrt(inv_h2), math.sqrt(2.0 * gamma * alpha * beta * v_max * inv_h2))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def propose_step(t, rate, target, safety, time_tol, dt_min):
+    """The loop's Δt from t at a stability rate, and whether the step lands on ``target``.
+
+    Δt = safety / rate, shortened to land on the target when it would reach it within
+    ``time_tol``; NaN when it is not above ``dt_min`` (the layers are blowing up). The
+    rule of :class:`siloheap.solvers.control.TimeStepController`, compiled here so that
+    the loop and a block of steps (:func:`block_serial`) take the same Δt bit for bit.
+
+    Returns
+    -------
+    dt : float
+    landing : bool
+    """
+    dt = safety / rate
+    if not dt > dt_min:
+        return math.nan, False
+    if t + dt >= target - time_tol:
+        return target - t, True
+    return dt, False
 
 
 def _reduce_rows_numpy(stats):
@@ -842,3 +874,200 @@ def _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, st
 def _step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans=None):
     _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, _spans_of(mask, spans))
     _reduce_rows(stats)
+
+
+# A block of steps: the time loop's rule, inside the compiled code.
+#
+# The loop's Δt is safety / rate of the previous step, a step whose own rate shows
+# Δt · rate > 1 is repeated with the smaller Δt, and a step that would pass a target
+# lands on it. A block takes up to ``max_steps`` such steps in one call, with the same
+# compiled rules (:func:`propose_step`, :func:`stability_rate`), the same kernel and
+# the same arithmetic as the loop: its states are the loop's bit for bit. It stops
+# after a landing, at the trackers' horizon (a time, or a spread below a threshold),
+# and before any step the loop must take itself: a non-finite value, a negative v, a
+# collapsing Δt — the loop then repeats that step and reports it with the last good
+# state.
+
+#: The scalars a block reads (and, for the first seven, updates) in its ``control`` array.
+CONTROL = (
+    "t", "rate", "state_rate", "poured", "target", "safety", "time_tol", "dt_min", "first_rate",
+    "mass_rate", "area", "n_active", "dim", "t_until", "spread_below", "v_change_below", "max_steps",
+)  # fmt: skip
+(
+    C_T, C_RATE, C_STATE_RATE, C_POURED, C_TARGET, C_SAFETY, C_TIME_TOL, C_DT_MIN, C_FIRST_RATE,
+    C_MASS_RATE, C_AREA, C_N_ACTIVE, C_DIM, C_T_UNTIL, C_SPREAD_BELOW, C_V_CHANGE_BELOW, C_MAX_STEPS,
+) = range(len(CONTROL))  # fmt: skip
+#: What a block records of each accepted step, one row per step: ``v_change`` is
+#: max |v^{n+1} − v^n| where the spread is below ``v_change_below``, NaN elsewhere.
+RECORD = ("t", "dt", "state_rate", "poured", "growth", "spread", "v_change")
+R_T, R_DT, R_STATE_RATE, R_POURED, R_GROWTH, R_SPREAD, R_V_CHANGE = range(len(RECORD))
+#: Why a block ended (the code it returns is the position here).
+BLOCK_ENDS = ("steps", "landed", "horizon", "redo")
+END_STEPS, END_LANDED, END_HORIZON, END_REDO = range(len(BLOCK_ENDS))
+#: The outcome of one try of a step inside a block.
+_RETRY = -1
+_ACCEPTED = -2
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _block_propose(control):
+    """Δt and landing for the next try (the loop's rule); Δt NaN ends the block."""
+    return propose_step(
+        control[C_T], control[C_RATE], control[C_TARGET], control[C_SAFETY], control[C_TIME_TOL], control[C_DT_MIN]
+    )
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _block_judge(control, params, stats, records, last, n, dt, landing):
+    """Judge one try of a block's step n: _RETRY, _ACCEPTED, or the code that ends the block.
+
+    The loop's order: a non-finite value or poured mass first, then the stability of
+    the try (a rejected try is repeated at the rate it showed), then a negative v. An
+    accepted step updates t, the rates and the mass poured in ``control``, its record
+    and ``last`` (its statistics).
+    """
+    total = stats[stats.shape[0] - 1]
+    rate_now = stability_rate(
+        total[OUTFLOW_MAX], total[V_MAX], params[INV_HX], params[INV_HY], int(control[C_DIM]),
+        params[ALPHA], params[BETA], params[GAMMA],
+    )  # fmt: skip
+    poured = control[C_POURED] + dt * control[C_MASS_RATE]
+    if total[NOT_FINITE] > 0 or not math.isfinite(poured):
+        return END_REDO
+    if not dt * rate_now <= 1.0:
+        control[C_RATE] = rate_now
+        return _RETRY
+    if total[V_MIN] < 0:
+        return END_REDO
+    rate = rate_now if rate_now > 0 else control[C_RATE]
+    state_rate = rate if rate > 0 else control[C_STATE_RATE]
+    t = control[C_TARGET] if landing else control[C_T] + dt
+    mean = total[DU_SUM] / control[C_N_ACTIVE]
+    row = records[n]
+    row[R_T] = t
+    row[R_DT] = dt
+    row[R_STATE_RATE] = state_rate
+    row[R_POURED] = poured
+    row[R_GROWTH] = total[DU_VOLUME] / (dt * control[C_AREA])
+    row[R_SPREAD] = (total[DU_MAX] - total[DU_MIN]) / mean if mean > 0 else math.inf
+    last[:] = total
+    control[C_T] = t
+    control[C_POURED] = poured
+    control[C_STATE_RATE] = state_rate
+    control[C_RATE] = state_rate if math.isfinite(state_rate) else control[C_FIRST_RATE]
+    return _ACCEPTED
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _largest_change(a, b):
+    """max |a − b| over two arrays of one shape (0 where both are the same: inactive nodes)."""
+    a, b = a.ravel(), b.ravel()
+    largest = 0.0
+    for k in range(a.size):
+        largest = _max(largest, abs(a[k] - b[k]))
+    return largest
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _block_record_change(control, records, n, v, v_before):
+    """Record max |Δv| of the accepted step n − 1 where its spread asks for it."""
+    row = records[n - 1]
+    row[R_V_CHANGE] = _largest_change(v, v_before) if row[R_SPREAD] < control[C_V_CHANGE_BELOW] else math.nan
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _block_end(control, records, n, landing):
+    """The code that ends the block after its accepted step n − 1, or _RETRY to go on."""
+    if landing:
+        return END_LANDED
+    row = records[n - 1]
+    if row[R_T] >= control[C_T_UNTIL] or row[R_SPREAD] < control[C_SPREAD_BELOW]:
+        return END_HORIZON
+    if n >= control[C_MAX_STEPS]:
+        return END_STEPS
+    return _RETRY
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+    n, code = 0, _RETRY
+    while code == _RETRY:
+        dt, landing = _block_propose(control)
+        if math.isnan(dt):
+            code = END_REDO
+            break
+        params[DT] = dt
+        _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_next, v_next, stats, spans)
+        _reduce_rows(stats)
+        verdict = _block_judge(control, params, stats, records, last, n, dt, landing)
+        if verdict == _ACCEPTED:
+            u, v, u_next, v_next = u_next, v_next, u, v
+            n += 1
+            _block_record_change(control, records, n, v, v_next)
+            code = _block_end(control, records, n, landing)
+        else:
+            code = verdict
+    return n, code
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+    ny = u.shape[0]
+    chunks = min(ny, CHUNKS)
+    n, code = 0, _RETRY
+    while code == _RETRY:
+        dt, landing = _block_propose(control)
+        if math.isnan(dt):
+            code = END_REDO
+            break
+        params[DT] = dt
+        for c in numba.prange(chunks):
+            start, stop = c * ny // chunks, (c + 1) * ny // chunks
+            _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_next, v_next, stats, spans)
+        _reduce_rows(stats)
+        verdict = _block_judge(control, params, stats, records, last, n, dt, landing)
+        if verdict == _ACCEPTED:
+            u, v, u_next, v_next = u_next, v_next, u, v
+            n += 1
+            _block_record_change(control, records, n, v, v_next)
+            code = _block_end(control, records, n, landing)
+        else:
+            code = verdict
+    return n, code
+
+
+def block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+    """Up to ``control[C_MAX_STEPS]`` steps of the loop from (u, v), on the calling thread.
+
+    The states alternate between (u, v) and (u_next, v_next): after n accepted steps
+    the last is in (u_next, v_next) when n is odd, in (u, v) when it is even, and the
+    one before it in the other pair. ``control`` (:data:`CONTROL`) carries the loop's
+    scalars in and the first four out; ``records`` (rows of :data:`RECORD`, at least
+    max_steps of them) receives each accepted step, ``last`` (:data:`STATS`) the
+    statistics of the last one; ``params``, ``stats`` and ``spans`` are those of a
+    step.
+
+    Returns
+    -------
+    n : int
+        Accepted steps.
+    end : int
+        Why the block ended: a position in :data:`BLOCK_ENDS`.
+    """
+    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last)
+    return _block_serial(*args)
+
+
+def block_parallel(
+    threads, u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last
+):
+    """:func:`block_serial` with each step on ``threads`` threads of numba's pool (the same numbers)."""
+    previous = numba.get_num_threads()
+    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last)
+    if previous == threads:
+        return _block_parallel(*args)
+    numba.set_num_threads(threads)
+    try:
+        return _block_parallel(*args)
+    finally:
+        numba.set_num_threads(previous)

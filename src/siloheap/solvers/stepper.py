@@ -20,7 +20,15 @@ from ..discretisations.grid import Grid
 from ..errors import CaseError
 from .options import SLOPES, TRANSPORTS
 
-__all__ = ["Stepper", "GridStepper", "GridSources"]
+__all__ = ["Stepper", "GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
+
+#: A block of steps (:meth:`GridStepper.block`) takes about this many node updates in
+#: one compiled call: some milliseconds, long against the loop's Python side (22–34 µs
+#: a step), short enough that the wall-clock limit, the progress line and the thread
+#: policy see the run often.
+BLOCK_WORK = 2**20
+#: The most steps in a block (a 1D grid of 1000 nodes would take a thousand).
+BLOCK_MAX = 256
 
 
 class Stepper(ABC):
@@ -45,6 +53,8 @@ class Stepper(ABC):
     points: np.ndarray
     first_rate: float
     static: bool
+    #: The most steps :meth:`block` takes in one call; 1: the stepper has no blocks.
+    block_steps: int = 1
 
     def initial_state(self):
         """The empty silo: u = v = 0, two arrays of :attr:`shape`."""
@@ -60,6 +70,22 @@ class Stepper(ABC):
         mass_rate : float
             Σ |cell| f at time t: the mass poured per unit time during the step.
         """
+
+    def block(self, u, v, u_next, v_next, control):
+        """Up to ``control[C_MAX_STEPS]`` steps of the loop in one call (only where :attr:`block_steps` > 1).
+
+        See :func:`siloheap.solvers.kernels.block_serial` for the arguments and the
+        alternation of the states; :attr:`records` and :attr:`last_stats` receive the
+        steps.
+
+        Returns
+        -------
+        n : int
+            Accepted steps.
+        end : int
+            Position in :data:`siloheap.solvers.kernels.BLOCK_ENDS`.
+        """
+        raise NotImplementedError
 
     @abstractmethod
     def stability_rate(self, stats):
@@ -170,9 +196,14 @@ class GridStepper(Stepper):
             self.kernel = kernels.numba_step(g.shape)
             self._spans = kernels.open_spans(self._mask)
             self.policy = ThreadPolicy(kernels.worth_threads(g.shape), getattr(options, "threads", None))
+            if self.static:
+                self.block_steps = int(min(BLOCK_MAX, max(1, BLOCK_WORK // g.mask.size)))
         else:
             self.kernel = kernels.step_numpy
         self._args = None
+        self._block = (0, 0)
+        self.records = np.empty((self.block_steps, len(kernels.RECORD)))
+        self.last_stats = np.empty(kernels.N_STATS)
         # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
         self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
 
@@ -203,6 +234,26 @@ class GridStepper(Stepper):
             kernels.step_serial(*self._args)
         else:
             kernels.step_parallel(threads, *self._args)
+
+    def block(self, u, v, u_next, v_next, control):
+        kernels = self._kernels
+        control[kernels.C_MAX_STEPS] = self.policy.block_limit(min(int(control[kernels.C_MAX_STEPS]), self.block_steps))
+        self._args = (
+            u, v, u_next, v_next, self.sources.rate, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
+            self._stats, self._spans, control, self.records, self.last_stats,
+        )  # fmt: skip
+        self.policy.run(self._run_block)
+        self._args = None
+        return self._block
+
+    def _run_block(self, threads):
+        """The compiled block on the arguments of the call under way; the steps it took."""
+        kernels = self._kernels
+        if threads == 1:
+            self._block = kernels.block_serial(*self._args)
+        else:
+            self._block = kernels.block_parallel(threads, *self._args)
+        return self._block[0]
 
     def stability_rate(self, stats):
         mat, g = self.material, self.grid

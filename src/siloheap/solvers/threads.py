@@ -15,7 +15,8 @@ two (docs/performance.md). No fixed rule knows which case holds, nor for how lon
   faster, the current choice in between; a
   candidate one of whose steps (warm-up included) takes :data:`ABORT_FACTOR` times the
   best median is dropped at once, so a probe costs about one step of the loser;
-* **run** — step with the chosen count, timing every step;
+* **run** — step with the chosen count, timing every step (or every block of steps,
+  :meth:`ThreadPolicy.block_limit`; a probe times single steps);
 * **re-probe** — after :data:`REPROBE_FIRST` steps, then after twice as many each time
   the probe confirms the choice (up to :data:`REPROBE_MAX`), never sooner than the
   probe's own extra time allows within :data:`PROBE_BUDGET` of the run; and early
@@ -195,7 +196,10 @@ class ThreadPolicy:
         return self.parallel and self.fixed is None
 
     def run(self, call):
-        """Run one step: ``call(threads)`` with the count chosen now, timed.
+        """Run ``call(threads)`` with the count chosen now, timed.
+
+        ``call`` returns the number of steps it took (a block of steps), or None for
+        one; the policy accounts the time per step.
 
         Returns
         -------
@@ -206,8 +210,21 @@ class ThreadPolicy:
         threads, timed = self._next()
         start = self.timer()
         result = call(threads)
-        self.record(threads, self.timer() - start, timed)
+        steps = 1 if result is None else max(int(result), 1)
+        self.record(threads, (self.timer() - start) / steps, timed, steps)
         return result
+
+    def block_limit(self, steps):
+        """How many of ``steps`` the next call may take: one while a probe is on or due.
+
+        A probe times single steps, and a block never runs past the step at which the
+        next probe is due.
+        """
+        if not self.adaptive:
+            return steps
+        if self._plan or self.steps >= self._next_probe:
+            return 1
+        return max(1, min(steps, self._next_probe - self.steps))
 
     def _next(self):
         if not self._plan and self.steps >= self._next_probe:
@@ -216,9 +233,9 @@ class ThreadPolicy:
             return self._plan[0]
         return self.threads, True
 
-    def record(self, threads, seconds, timed=True):
-        """Account one step of ``threads`` that took ``seconds`` (``timed``: not a warm-up)."""
-        self.steps += 1
+    def record(self, threads, seconds, timed=True, steps=1):
+        """Account ``steps`` steps of ``threads`` that took ``seconds`` each (``timed``: not a warm-up)."""
+        self.steps += steps
         if self._plan:
             self._plan.pop(0)
             self._spent.append((threads, seconds))

@@ -6,6 +6,14 @@ says otherwise (:class:`Tracker`): ``initialize(evolution, state)`` once,
 state, reason)`` at the end (``reason`` is None when the run failed). A stop rule
 returns a reason (a string) from ``initialize`` or ``handle`` to end the run.
 
+A tracker that need not see the layers after every step says how far the loop may go
+without it: ``horizon(evolution, state)`` returns a :class:`Horizon` (a time, a spread
+below a threshold), and the loop may then take the steps up to it in one compiled
+block (docs/performance.md §5) and call ``handle_steps(evolution, state, steps)``
+once, with the scalars of every step of the block (:class:`Steps`). The default
+horizon is None — every step — so that a tracker written for ``handle`` alone sees
+every state.
+
 * stop rules: :class:`SimilarityStop`;
 * observers: :class:`Snapshots` (records u and v into the state, so that a
   checkpoint keeps them), :class:`ProgressBar`, :class:`Checkpoint`.
@@ -15,9 +23,11 @@ layers.
 """
 
 import json
+import math
 import sys
 import time
 from collections import deque
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,6 +38,8 @@ from .state import State
 
 __all__ = [
     "Tracker",
+    "Horizon",
+    "Steps",
     "SimilarityStop",
     "Snapshots",
     "ProgressBar",
@@ -42,6 +54,30 @@ PROGRESS_INTERVAL = 0.25
 CHECKPOINT_VERSION = 1
 
 
+class Horizon(NamedTuple):
+    """How far the loop may take steps before a tracker must see the state.
+
+    The first step at or after ``t``, and the first step whose similarity spread falls
+    below ``spread``, end a block; landings on snapshot times and t_max always do.
+    Steps whose spread is below ``v_change_below`` have max |v^{n+1} − v^n| recorded
+    (:attr:`Steps.v_change`).
+    """
+
+    t: float = math.inf
+    spread: float = -math.inf
+    v_change_below: float = -math.inf
+
+
+class Steps(NamedTuple):
+    """The scalars of the accepted steps of a block, one array entry per step (the last is the state's)."""
+
+    t: np.ndarray
+    dt: np.ndarray
+    spread: np.ndarray
+    growth: np.ndarray
+    v_change: np.ndarray  #: max |v^{n+1} − v^n| where a horizon asked for it, NaN elsewhere
+
+
 class Tracker:
     """Base of the trackers: every method does nothing by default."""
 
@@ -53,8 +89,30 @@ class Tracker:
         """Called after every accepted step; may return a stop reason."""
         return None
 
+    def horizon(self, evolution, state):
+        """How far the loop may go before this tracker sees a state: a :class:`Horizon`, or None.
+
+        None (the default): after every step, with :meth:`handle`. A tracker that
+        returns a horizon promises that no stop reason and nothing it records depends
+        on the layers of the steps before it; it is then called once per block, with
+        :meth:`handle_steps`.
+        """
+        return None
+
+    def handle_steps(self, evolution, state, steps):
+        """Called after a block of accepted steps (:class:`Steps`), ``state`` the last one's.
+
+        By default :meth:`handle` on the last state: right for a tracker that needs
+        only the state its horizon ends at.
+        """
+        return self.handle(evolution, state)
+
     def finalize(self, evolution, state, reason):
         """Called once at the end (``reason`` None when the run failed)."""
+
+
+#: The horizon of a tracker that needs only the states the blocks end at.
+ANY_TIME = Horizon()
 
 
 def relaxation_time(material, c, length):
@@ -110,12 +168,41 @@ class SimilarityStop(Tracker):
         if state.spread < self.tol:
             _, v_before = evolution.previous
             state.v_residual = float(np.abs(state.v - v_before).max()) / (state.dt * self.c)
-        if state.spread < self.tol and state.v_residual < self.tol:
-            if not state.similar_since <= state.t:
-                state.similar_since = state.t
+        return self._judge(state, state.t, state.spread)
+
+    def _judge(self, state, t, spread):
+        """Update the state's similarity marks with one step at time t; the stop reason or None."""
+        if spread < self.tol and state.v_residual < self.tol:
+            if not state.similar_since <= t:
+                state.similar_since = t
         else:
             state.similar_since = np.nan
-        state.converged = bool(state.t - state.similar_since >= self.hold_time)
+        state.converged = bool(t - state.similar_since >= self.hold_time)
+        return "similarity" if state.converged else None
+
+    def horizon(self, evolution, state):
+        # Convergence needs both criteria held for hold_time: not before the time they
+        # have held since plus hold_time, nor before now plus hold_time when they do not
+        # hold now. The bound is taken a hair early; the steps past it by round-off only
+        # are single steps. The rolling layer's change is measured where the spread is
+        # below tol, as in handle.
+        since = state.similar_since if state.similar_since <= state.t else state.t
+        return Horizon(t=since + self.hold_time * (1.0 - 1e-9), v_change_below=self.tol)
+
+    def handle_steps(self, evolution, state, steps):
+        # handle's arithmetic on the block's arrays, step by step in effect: the marks
+        # after the last step, where (by the horizon) the run may first converge.
+        uniform = steps.spread < self.tol
+        residual = steps.v_change / (steps.dt * self.c)
+        if uniform.any():
+            state.v_residual = float(residual[uniform][-1])
+        breaks = np.flatnonzero(~(uniform & (residual < self.tol)))
+        if breaks.size:
+            after = breaks[-1] + 1
+            state.similar_since = float(steps.t[after]) if after < steps.t.size else np.nan
+        elif not state.similar_since <= steps.t[0]:
+            state.similar_since = float(steps.t[0])
+        state.converged = bool(steps.t[-1] - state.similar_since >= self.hold_time)
         return "similarity" if state.converged else None
 
 
@@ -154,6 +241,9 @@ class StabilityCheck(Tracker):
             and evolution.stepper.n_active <= self.max_nodes
             and (opts.scheme, opts.slope) == ("conservative", "godunov")
         )
+
+    def horizon(self, evolution, state):
+        return ANY_TIME  # it acts on the state the similarity stop marks converged
 
     def handle(self, evolution, state):
         if not state.converged or self.summary["checked"]:
@@ -222,22 +312,52 @@ class OscillationWatch(Tracker):
         self.current = -np.inf
         self.samples = deque()  # (t, spread) over the windows kept
 
+    def horizon(self, evolution, state):
+        # Nothing is decided before the spread first falls below 1, then only at the
+        # first step of each new window (the maxima change only there). The window's
+        # end is taken a hair early: a step that lands past it by round-off only is
+        # followed by single steps until the window index moves.
+        if self.start is None:
+            return Horizon(spread=1.0)
+        return Horizon(t=self.start + (len(self.maxima) + 1) * self.window * (1.0 - 1e-9))
+
     def handle(self, evolution, state):
-        spread = state.spread
+        return self._sample(state.t, state.spread)
+
+    def handle_steps(self, evolution, state, steps):
+        t, spread = steps.t.tolist(), steps.spread.tolist()
+        if self.start is not None:
+            # By the horizon every step but the last lies in the current window: their
+            # spreads only raise its maximum and join the samples.
+            current = self.current
+            for value in spread[:-1]:
+                current = max(current, value)
+            self.current = current
+            self.samples.extend(zip(t[:-1], spread[:-1]))
+            t, spread = t[-1:], spread[-1:]
+        reason = None
+        for time_, value in zip(t, spread):
+            reason = self._sample(time_, value) or reason
+        return reason
+
+    def _sample(self, t, spread):
+        """Take the spread of one step at time t in; the stop reason, or None."""
         if self.start is None:
             if not spread < 1.0:
                 return None
-            self.start = state.t
-        k = int((state.t - self.start) // self.window)
+            self.start = t
+        k = int((t - self.start) // self.window)
+        changed = len(self.maxima) < k
         while len(self.maxima) < k:
             self.maxima.append((self.start + (len(self.maxima) + 0.5) * self.window, self.current))
             self.current = -np.inf
         self.current = max(self.current, spread)
-        self.samples.append((state.t, spread))
+        self.samples.append((t, spread))
         keep = self.start + (k - self.windows) * self.window
-        while self.samples and self.samples[0][0] < keep:
+        while self.samples[0][0] < keep:
             self.samples.popleft()
-        if len(self.maxima) <= self.windows:
+        # The verdict depends on the maxima only: it can change only where they do.
+        if not changed or len(self.maxima) <= self.windows:
             return None
         last = [m for _, m in self.maxima[-(self.windows + 1):]]
         if not all(b >= a for a, b in zip(last[:-1], last[1:])):
@@ -261,6 +381,9 @@ class Snapshots(Tracker):
 
     def __init__(self, times):
         self.times = set(times)
+
+    def horizon(self, evolution, state):
+        return ANY_TIME  # the steps land on the snapshot times, and a landing ends a block
 
     def handle(self, evolution, state):
         if state.t in self.times:
@@ -295,6 +418,9 @@ class ProgressBar(Tracker):
         self._t_max = evolution.options.t_max
         self._last = -float("inf")
         self.handle(evolution, state)
+
+    def horizon(self, evolution, state):
+        return ANY_TIME  # a refresh every PROGRESS_INTERVAL seconds: the last state is enough
 
     def handle(self, evolution, state):
         if self.bar is None:
@@ -479,6 +605,9 @@ class Checkpoint(Tracker):
 
     def initialize(self, evolution, state):
         self._last = time.monotonic()
+
+    def horizon(self, evolution, state):
+        return ANY_TIME  # by the wall clock: the state a block ends at is a state of the run
 
     def handle(self, evolution, state):
         now = time.monotonic()
