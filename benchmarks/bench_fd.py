@@ -14,18 +14,26 @@ f = 1 on B((0.5, 0.5), 0.1), a heap-shaped state u = max(0, 0.3 − |x − c|) +
 * a STREAM-like **triad** a = b + s·c on 2·10⁷ doubles (parallel): main-memory bandwidth B;
   B / 41 bytes per node update is the bound of a step whose arrays come from memory;
 * the **kernel** on one thread, on the default threads, and **end to end** — the grid
-  stepper's step, as the loop calls it, Python side and thread policy included — each as
-  node updates per second and as a share of the stencil on the same threads (end to end:
-  of the better of the two stencils); the five are timed in turns, so that a change of
-  the machine's speed falls on all of them;
+  stepper's step, as the loop calls it, Python side and thread policy included, on one
+  thread (``threads=1``) and as the policy chooses (after 1000 warm-up steps, as in a run
+  past its first seconds; the probes made while timing are counted) — each as node updates per second and
+  as a share of the stencil on the same threads (the policy's: of the better of the two
+  stencils); the six are timed in turns, so that a change of the machine's speed falls on
+  all of them;
+* the share of the machine's time the hypervisor gave to others while a size was timed
+  (``steal`` in /proc/stat: on a virtual machine the two cores are not always there).
 * with ``--numpy``, the numpy twin on the same states (the plain numpy explicit scheme).
 
-Then it runs :mod:`bench_threads` (the run to similarity on 201², threads 1 against the
-default, idle and beside a busy process). Target: end to end at 1001² ≥ 55 % of the
-same-streams ceiling. Expected run time: about 3 minutes on 2 cores.
+With ``--busy`` the table is measured again beside one busy background process. Then
+(unless ``--kernel-only``) it runs :mod:`bench_threads` (the run to similarity on 201²,
+threads 1 against the default, idle and beside a busy process) and :mod:`bench_fem` (the
+FE stages at 10⁴…10⁶ nodes): one command for every speed figure of docs/performance.md.
+Target: end to end at 1001² ≥ 55 % of the same-streams ceiling. Expected run time: about
+6 minutes on 2 cores.
 """
 
 import argparse
+import contextlib
 import os
 import time
 
@@ -39,6 +47,9 @@ from siloheap.solvers.threads import ThreadPolicy
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8
 TRIAD_SIZE = 20_000_000
+#: Steps the automatic policy takes before it is timed (at most WARM_WORK node updates).
+WARM_STEPS = 1000
+WARM_WORK = 1.5e9
 SIZES = (201, 501, 1001, 2001)
 
 
@@ -141,6 +152,23 @@ def interleaved_rates(calls, nodes, seconds):
     return {name: nodes / t for name, t in best.items()}
 
 
+def cpu_times():
+    """(steal, total) jiffies of the machine so far (/proc/stat), or None where it is not readable."""
+    try:
+        with open("/proc/stat") as stat:
+            fields = [int(x) for x in stat.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return fields[7] if len(fields) > 7 else 0, sum(fields[:8])
+
+
+def steal_share(before, after):
+    """The hypervisor's share of the time between two :func:`cpu_times` readings (NaN if unknown)."""
+    if before is None or after is None or after[1] == before[1]:
+        return float("nan")
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
 def measure(n, seconds, numpy_twin=False):
     """The rates of one size: stencils, kernel serial/parallel, the stepper's step."""
     case = square_case(n)
@@ -156,36 +184,36 @@ def measure(n, seconds, numpy_twin=False):
     pool = numba.get_num_threads()
     nodes = u.size
     stepper.policy = ThreadPolicy(kernels.worth_threads(stepper.shape))  # a fresh automatic policy
+    # Warmed as in any run past its first seconds: the probes, every 64 steps at first,
+    # are then REPROBE_MAX apart or as their budget allows (docs/performance.md §1).
+    for _ in range(min(WARM_STEPS, int(WARM_WORK / u.size))):
+        stepper.step(u, v, 0.0, dt, u1, v1)
+    probes = stepper.policy.probes
+    serial = sh.Evolution(square_case(n, threads=1)).stepper
     out = {"n": n, "MB": sum(a.nbytes for a in (u, v, f, mask, u1, v1)) / 1e6}
     calls = {
         "streams 1": lambda: _streams_serial(u, v, f, mask, 0.1, u1, v1),
         f"streams {pool}": lambda: _streams_parallel(u, v, f, mask, 0.1, u1, v1),
         "kernel 1": lambda: kernels.step_serial(*args, spans),
         f"kernel {pool}": lambda: kernels.step_parallel(pool, *args, spans),
+        "step 1": lambda: serial.step(u, v, 0.0, dt, u1, v1),
         "step auto": lambda: stepper.step(u, v, 0.0, dt, u1, v1),
     }
+    before = cpu_times()
     out.update(interleaved_rates(calls, nodes, seconds))
+    out["steal"] = steal_share(before, cpu_times())
     out["auto threads"] = stepper.policy.threads
+    out["probes"] = stepper.policy.probes - probes
     if numpy_twin:
         out["numpy"] = best_rate(lambda: kernels.step_numpy(*args), nodes, seconds)
     return out
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
-    parser.add_argument("--seconds", type=float, default=2.0, help="timing per measurement")
-    parser.add_argument("--numpy", action="store_true", help="also time the numpy twin")
-    parser.add_argument("--kernel-only", action="store_true", help="skip the runs of bench_threads")
-    args = parser.parse_args()
-    pool = numba.get_num_threads()
-    print(f"numba threads: {pool}, cores of this process: {len(os.sched_getaffinity(0))}, "
-          f"load average: {os.getloadavg()[0]:.2f}")  # fmt: skip
-    bandwidth = triad_bandwidth()
-    bound = bandwidth / BYTES_PER_UPDATE
-    print(f"triad: {bandwidth / 1e9:.2f} GB/s -> {bound:.3e} node-updates/s at {BYTES_PER_UPDATE} B each")
+def table(args, pool, bound):
+    """Measure and print the rates of every size."""
     head = f"{'N²':>6} {'MB':>6} | {'streams 1':>9} {'kernel 1':>9} {'%':>4} | {f'streams {pool}':>9} "
-    head += f"{f'kernel {pool}':>9} {'%':>4} | {'step':>9} {'thr':>3} {'% best':>6} {'% triad':>7}"
+    head += f"{f'kernel {pool}':>9} {'%':>4} | {'step 1':>9} {'%':>4} | {'step':>9} {'thr':>3} {'% best':>6} "
+    head += f"{'% triad':>7} {'steal':>5}"
     print(head + (f" | {'numpy':>9} {'x':>5}" if args.numpy else ""))
     for n in args.sizes:
         r = measure(n, args.seconds, args.numpy)
@@ -193,17 +221,44 @@ def main():
         line = (
             f"{n:>6} {r['MB']:>6.1f} | {r['streams 1']:>9.3e} {r['kernel 1']:>9.3e} "
             f"{r['kernel 1'] / r['streams 1']:>4.0%} | {r[f'streams {pool}']:>9.3e} {r[f'kernel {pool}']:>9.3e} "
-            f"{r[f'kernel {pool}'] / r[f'streams {pool}']:>4.0%} | {r['step auto']:>9.3e} {r['auto threads']:>3} "
-            f"{r['step auto'] / ceiling:>6.0%} {r['step auto'] / bound:>7.0%}"
+            f"{r[f'kernel {pool}'] / r[f'streams {pool}']:>4.0%} | "
+            f"{r['step 1']:>9.3e} {r['step 1'] / r['streams 1']:>4.0%} | "
+            f"{r['step auto']:>9.3e} {r['auto threads']:>3} {r['step auto'] / ceiling:>6.0%} "
+            f"{r['step auto'] / bound:>7.0%} {r['steal']:>5.0%}"
         )
         if args.numpy:
             line += f" | {r['numpy']:>9.3e} {r['step auto'] / r['numpy']:>5.1f}"
         print(line, flush=True)
+        print(f"{'':>6} probes of the policy while timed: {r['probes']}", flush=True)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=SIZES)
+    parser.add_argument("--seconds", type=float, default=2.0, help="timing per measurement")
+    parser.add_argument("--numpy", action="store_true", help="also time the numpy twin")
+    parser.add_argument("--kernel-only", action="store_true", help="skip the runs of bench_threads and bench_fem")
+    parser.add_argument("--busy", action="store_true", help="the table again beside one busy process")
+    args = parser.parse_args()
+    pool = numba.get_num_threads()
+    print(f"numba threads: {pool}, cores of this process: {len(os.sched_getaffinity(0))}, "
+          f"load average: {os.getloadavg()[0]:.2f}")  # fmt: skip
+    bandwidth = triad_bandwidth()
+    bound = bandwidth / BYTES_PER_UPDATE
+    print(f"triad: {bandwidth / 1e9:.2f} GB/s -> {bound:.3e} node-updates/s at {BYTES_PER_UPDATE} B each")
+    from bench_threads import busy_process  # benchmarks/ is the script's directory
+
+    for label in ("idle", "busy") if args.busy else ("idle",):
+        with busy_process() if label == "busy" else contextlib.nullcontext():
+            print(f"-- {label}" + (": one background process spinning" if label == "busy" else ""))
+            table(args, pool, bound)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     if not args.kernel_only:
+        import bench_fem
         import bench_threads
 
         bench_threads.main([])
+        bench_fem.main([])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Benchmark of the paper's finite-element similarity solve on a disk, from 10⁴ to 10⁶ nodes.
 
-    python benchmarks/bench_fem.py [--max-nodes 1e6]
+    python benchmarks/bench_fem.py [--max-nodes 1e6] [--busy]
 
 Each size runs in a fresh process, end to end as a user runs it — mesh, load, the two
 Neumann solves, the .npz output — and reports its wall time, the time of each stage
@@ -57,10 +57,23 @@ def run(nodes, workdir):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-nodes", type=float, default=1e6)
-    args = parser.parse_args()
+    parser.add_argument("--busy", action="store_true", help="beside one busy background process")
+    args = parser.parse_args(argv)
+    if args.busy:
+        from bench_threads import busy_process  # benchmarks/ is the script's directory
+
+        with busy_process():
+            print("-- beside one busy background process")
+            table(args)
+    else:
+        table(args)
+
+
+def table(args):
+    """Run and print every size up to args.max_nodes."""
     sizes = [n for n in (1e4, 3e4, 1e5, 3e5, 1e6) if n <= args.max_nodes]
     rows = []
     with tempfile.TemporaryDirectory() as workdir:

@@ -1,7 +1,7 @@
 """Benchmark of the mesh evolution's step: node updates per second against the Cartesian kernel and
 against a trivial stencil that moves the same data.
 
-    python benchmarks/bench_mesh.py [--sizes 1e5 1e6] [--seconds 2]
+    python benchmarks/bench_mesh.py [--sizes 1e5 1e6] [--seconds 2] [--busy]
 
 Measured in one run, on this machine, at about 10⁵ and 10⁶ nodes of the unit disk, on a smooth heap
 (u = 0.5 (1 − r) with 1 % noise, v = 0.1 ± 10 %, the central ball's source):
@@ -153,7 +153,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6])
     parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--busy", action="store_true", help="beside one busy background process")
     args = parser.parse_args()
+    if args.busy:
+        from bench_threads import busy_process  # benchmarks/ is the script's directory
+
+        with busy_process():
+            print("-- beside one busy background process")
+            table(args)
+    else:
+        table(args)
+
+
+def table(args):
+    """Measure and print every size."""
     print(f"threads: {numba.get_num_threads()}; load average before: {open('/proc/loadavg').read().split()[:3]}")
     print("node updates per second (serial: CPU time of the thread; threads: wall clock)")
     for size in args.sizes:

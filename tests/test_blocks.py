@@ -175,4 +175,28 @@ def test_a_probe_times_single_steps_and_a_block_stops_at_the_next_probe():
         return 50
 
     policy.run(block)
-    assert policy.steps == policy.history[-1][0] + 50 and policy._window == [0.6]  # the time per step
+    assert policy.steps == policy.history[-1][0] + 50 and policy._window == [(0.6, 50)]  # the time per step
+
+
+def test_a_machine_that_turns_busy_is_seen_within_a_few_blocks():
+    """Blocks of 25 steps on two threads, then parallel steps turn 6.5 times slower: the next
+    probe is due after three slow blocks (75 steps), not after WINDOW blocks (400 steps)."""
+    machine = FakeMachine({1: 1.0, 2: 0.6})
+    policy = ThreadPolicy(True, timer=machine.timer, limit=lambda: 2)
+
+    def block(threads):
+        steps = policy.block_limit(25)
+        machine.now += steps * machine.cost[threads]
+        return steps
+
+    for _ in range(400):
+        policy.run(block)
+    assert policy.threads == 2
+    machine.cost[2] = 6.5
+    start = policy.steps
+    while policy.block_limit(25) > 1:
+        policy.run(block)
+    assert policy.steps - start <= 3 * 25
+    while policy.block_limit(25) == 1:
+        policy.run(block)
+    assert policy.threads == 1

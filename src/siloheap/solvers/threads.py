@@ -20,7 +20,8 @@ two (docs/performance.md). No fixed rule knows which case holds, nor for how lon
 * **re-probe** — after :data:`REPROBE_FIRST` steps, then after twice as many each time
   the probe confirms the choice (up to :data:`REPROBE_MAX`), never sooner than the
   probe's own extra time allows within :data:`PROBE_BUDGET` of the run; and early
-  when the median of the last :data:`WINDOW` steps drifts by :data:`DRIFT_FACTOR` from
+  when the median of the last :data:`WINDOW` steps (at least :data:`MIN_SAMPLES` timed
+  calls: a block of steps is one) drifts by :data:`DRIFT_FACTOR` from
   the probed one — slower on several threads (a process took a core), faster on one (a
   process left). Each probe re-reads the CPU affinity.
 
@@ -50,6 +51,7 @@ __all__ = [
     "REPROBE_MAX",
     "PROBE_BUDGET",
     "WINDOW",
+    "MIN_SAMPLES",
     "DRIFT_FACTOR",
     "SWITCH_MARGIN",
 ]
@@ -76,8 +78,10 @@ PROBE_BUDGET = 0.02
 #: without the band each probe's noise flipped the choice and restarted the probing
 #: (28–36 probes in a run, 1.06–1.21 × the serial time; docs/performance.md).
 SWITCH_MARGIN = 0.9
-#: Steps of the chosen count whose median is watched between probes.
+#: Steps of the chosen count whose median is watched between probes ...
 WINDOW = 16
+#: ... in at least this many timed calls (a block of steps is one call).
+MIN_SAMPLES = 3
 #: A window median this many times slower (or faster) than the probed one means the
 #: machine changed: probe again now.
 DRIFT_FACTOR = 1.5
@@ -248,10 +252,15 @@ class ThreadPolicy:
             if not self._plan:
                 self._finish_probe()
             return
-        self._window.append(seconds)
-        if len(self._window) > WINDOW and self._probed is not None:
+        # The newest samples that cover WINDOW steps: WINDOW single steps, or a few blocks
+        # (each already the mean of its steps), so that a block of 25 steps does not stretch
+        # the watch over 400.
+        self._window.append((seconds, steps))
+        while len(self._window) > MIN_SAMPLES and sum(n for _, n in self._window[1:]) >= WINDOW:
             self._window.pop(0)
-            median = statistics.median(self._window)
+        covered = sum(n for _, n in self._window)
+        if covered >= WINDOW and len(self._window) >= MIN_SAMPLES and self._probed is not None:
+            median = statistics.median(t for t, _ in self._window)
             slower = median > DRIFT_FACTOR * self._probed and self.threads > 1
             faster = median < self._probed / DRIFT_FACTOR and self.threads == 1
             if (slower or faster) and self.steps - self._last_probe >= REPROBE_FIRST:
