@@ -229,3 +229,49 @@ def test_adaptive_run_equals_serial_run():
     a, b = serial.run(), alternating.run()
     assert count[0] >= 200 and a.steps == b.steps == 200
     assert np.array_equal(a.u, b.u) and np.array_equal(a.v, b.v) and a.t == b.t
+
+
+@pytest.mark.parametrize("solver", ["fem", "newton", "stability"])
+def test_the_sparse_solvers_run_blas_on_one_thread(solver, monkeypatch):
+    """BLAS threads spin in sparse and small dense solves and lose under load (docs/performance.md §4):
+    the similarity solvers and the stability analysis run them on one thread, and restore the pool."""
+    from threadpoolctl import threadpool_limits
+
+    from siloheap.solvers import fem, newton, stability
+
+    seen = []
+    solve = fem._solve_neumann
+
+    def spy(*args, **kwargs):
+        seen.append(_blas_threads())
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(fem, "_solve_neumann", spy)
+    disk = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.2, 0.1], 0.3, 1.0)], h=0.2)
+    with threadpool_limits(limits=2, user_api="blas"):  # the tests' own setting is one thread
+        before = _blas_threads()
+        if solver == "fem":
+            fem.solve_similarity(disk)
+        elif solver == "newton":
+            newton.solve_true_similarity(disk)
+        else:
+            square = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.2, 1.0)], h=0.125)
+            monkeypatch.setattr(stability.spla, "eigs", _recording(stability.spla.eigs, seen))
+            stability.stability(square, modes=1, frequencies=[0.0])
+        after = _blas_threads()
+    assert 2 in before and after == before
+    assert seen and all(threads == [1] * len(threads) for threads in seen)
+
+
+def _blas_threads():
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+def _recording(function, seen):
+    def recorded(*args, **kwargs):
+        seen.append(_blas_threads())
+        return function(*args, **kwargs)
+
+    return recorded

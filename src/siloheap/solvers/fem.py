@@ -38,6 +38,7 @@ import numpy as np
 from ..discretisations.mesh import Mesh
 from ..errors import CaseError
 from ..results import SimilarityResult
+from .threads import with_serial_blas
 
 #: The P1/P0 spaces are the nodal and cellwise functions of the mesh itself.
 P1Space = Mesh
@@ -203,6 +204,7 @@ def _solve_neumann(A, b, weights, solver, scale, shared=None):
     return x, info
 
 
+@with_serial_blas
 def solve_similarity(case, solver="auto", mesh=None):
     """The P1/P0 finite-element similarity solution of a case.
 

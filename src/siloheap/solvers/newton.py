@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import CaseError
 from ..results import SimilarityResult
 from .fem import AMG_MAX_COARSE, AMG_MAXITER, DIRECT_MAX_NODES, SOLVERS, solve_neumann
+from .threads import with_serial_blas
 
 __all__ = [
     "minimise",
@@ -824,6 +825,7 @@ def _coarse_case(case):
     return case.replace(h=h)
 
 
+@with_serial_blas
 def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWTON_TOL):
     """The true similarity solution of a case: the P1 minimiser of J, V from the exchange relation.
 

@@ -80,6 +80,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..discretisations.grid import Grid
+from .threads import with_serial_blas
 
 __all__ = [
     "TIE_RTOL",
@@ -927,6 +928,7 @@ def _resolve_omega_max(omega_max, state):
     return omega_max
 
 
+@with_serial_blas
 def stability(
     case, modes=8, c=None, state=None, h=None, shift=SHIFT_REAL, frequencies=None, omega_max=None, tie="mean",
     subspace=None,

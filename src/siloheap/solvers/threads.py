@@ -34,6 +34,7 @@ References
 docs/performance.md.
 """
 
+import functools
 import os
 import statistics
 import time
@@ -44,6 +45,8 @@ __all__ = [
     "numba_threads",
     "thread_limit",
     "check_threads",
+    "serial_blas",
+    "with_serial_blas",
     "PROBE_STEPS",
     "WARMUP_STEPS",
     "ABORT_FACTOR",
@@ -98,14 +101,27 @@ def available_cores():
 def serial_blas():
     """A context in which numpy's and scipy's BLAS and LAPACK run on one thread.
 
-    For many small dense and sparse eigen-solves: their BLAS threads spin at every call,
-    and on a machine whose cores are busy that made a 400 × 400 ``eigvals`` 13 times
-    slower (0.07 s on one thread, 0.89 s on two) and the continuum's scan of 30 angular
-    orders take 93 s instead of 8.6 s (2 cores, load average 4; docs/performance.md §4).
+    The package's linear algebra is sparse (AMG-CG, sparse LU, ARPACK) or small and dense:
+    BLAS threads gain nothing there and spin at every call. Measured on 2 cores
+    (docs/performance.md §4): a 400 × 400 ``eigvals`` 0.07 s on one thread, 0.89 s on two
+    (load average 4); the continuum's scan of 30 angular orders 93 s against 8.6 s; the FE
+    similarity solve at 3·10⁵ nodes 4.8 s against 5.8 s idle and 7.9 s against 11.8 s
+    beside a busy process.
     """
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")
+
+
+def with_serial_blas(function):
+    """Decorate a solver so that its whole call runs in :func:`serial_blas`."""
+
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        with serial_blas():
+            return function(*args, **kwargs)
+
+    return wrapper
 
 
 def numba_threads():
