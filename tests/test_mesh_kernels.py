@@ -478,3 +478,27 @@ def test_disk_profile_at_h_00625_keeps_converging():
     stepper = run["stepper"]
     assert abs(stepper.mass(run["u"], run["v"]) - run["poured"]) < 1e-12 * run["poured"]
     assert run["v"].min() >= 0
+
+
+def test_serial_and_parallel_mesh_steps_are_the_same_bits():
+    """The thread policy may switch at any step (docs/performance.md §1): on a mesh above
+    PARALLEL_MIN_NODES the serial and the two-thread step give the same u, v and statistics to the
+    last bit, and so do whole runs with threads = 1 and threads = 2."""
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.2, 0.1], 0.3, 1.0)], h=0.0125)
+    stepper = MeshStepper(case)
+    n = stepper.n_active
+    assert mesh_kernels.worth_threads(n) and stepper.policy.parallel
+    u, v, f = _random_state(stepper.dual, seed=3)
+    outs = []
+    for run in (mesh_kernels.step_serial, lambda *a: mesh_kernels.step_parallel(2, *a)):
+        u_out, v_out, stats = np.empty(n), np.empty(n), np.empty(mesh_kernels.N_STATS)
+        run(u, v, f, stepper.arrays, 1.0, 1.0, 1.0, 1e-3, u_out, v_out, stats)
+        outs.append((u_out, v_out, stats))
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a, b)
+    runs = [
+        sh.evolve(case.replace(evolution=sh.EvolutionOptions(threads=threads, max_steps=150))) for threads in (1, 2)
+    ]
+    np.testing.assert_array_equal(runs[0].u, runs[1].u)
+    np.testing.assert_array_equal(runs[0].v, runs[1].v)
+    assert runs[0].spread == runs[1].spread

@@ -75,7 +75,7 @@ def make_stepper(case, options):
         )
     from .mesh_stepper import MeshStepper
 
-    return MeshStepper(case, backend=options.backend)
+    return MeshStepper(case, backend=options.backend, threads=getattr(options, "threads", None))
 
 
 class Evolution:

@@ -72,7 +72,19 @@ from .kernels import (
     combine_stats,
 )
 
-__all__ = ["DualArrays", "StepStats", "STATS", "N_STATS", "slope_numpy", "step_numpy", "numba_step", "stability_rate"]
+__all__ = [
+    "DualArrays",
+    "StepStats",
+    "STATS",
+    "N_STATS",
+    "slope_numpy",
+    "step_numpy",
+    "numba_step",
+    "worth_threads",
+    "step_serial",
+    "step_parallel",
+    "stability_rate",
+]
 
 N_STATS = len(STATS)
 #: Meshes with fewer nodes than this run the serial kernel: starting threads would
@@ -204,9 +216,35 @@ def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
 def numba_step(n_nodes):
     """The compiled twin of :func:`step_numpy` for a mesh of this many nodes (same signature).
 
-    Parallel over chunks of nodes for large meshes, serial for small ones.
+    Parallel over chunks of nodes for large meshes, serial for small ones. The mesh
+    stepper chooses between the two at every step instead
+    (:class:`~siloheap.solvers.threads.ThreadPolicy`); both compute the same numbers bit
+    for bit (the same chunks, reduced in the same order).
     """
-    return _step_parallel if n_nodes >= PARALLEL_MIN_NODES else _step_serial
+    return _step_parallel if worth_threads(n_nodes) else _step_serial
+
+
+def worth_threads(n_nodes):
+    """Whether a mesh of this many nodes is worth a parallel step (≥ PARALLEL_MIN_NODES)."""
+    return n_nodes >= PARALLEL_MIN_NODES
+
+
+def step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
+    """The compiled step on the calling thread."""
+    _step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+
+
+def step_parallel(threads, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
+    """The compiled step on ``threads`` threads of numba's pool; the pool's count is restored."""
+    previous = numba.get_num_threads()
+    if previous == threads:
+        _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+        return
+    numba.set_num_threads(threads)
+    try:
+        _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+    finally:
+        numba.set_num_threads(previous)
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -306,4 +344,12 @@ def _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
 
 @numba.njit(cache=True, error_model="numpy")
 def _step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
-    _nodes(0, u.size, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+    # The parallel step's chunks, one after the other: the same sums, bit for bit.
+    n = u.size
+    chunks = min(n, CHUNKS)
+    partial = np.empty((chunks, stats.size))
+    for c in range(chunks):
+        _nodes(
+            c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c]
+        )
+    _reduce(partial, stats)

@@ -125,6 +125,10 @@ class MeshStepper(Stepper):
         The triangulation; ``mesh_silo(silo, h)`` by default.
     backend : {"numba", "numpy"}
         The compiled kernel (default) or its numpy twin.
+    threads : int, optional
+        The compiled kernel's thread count (1 = serial; at most ``NUMBA_NUM_THREADS`` and
+        the cores of the CPU affinity); None chooses at every step, as on the grid
+        (:class:`~siloheap.solvers.threads.ThreadPolicy`, docs/performance.md §1).
     negative : {"raise", "clip"}
         What to do with non-Delaunay edges (see :class:`~siloheap.discretisations.dual.DualMesh`).
 
@@ -147,13 +151,17 @@ class MeshStepper(Stepper):
         A and Λ of :func:`siloheap.solvers.mesh_kernels.stability_rate`.
     static : bool
         True when the source does not change with time.
+    policy : siloheap.solvers.threads.ThreadPolicy or None
+        The thread policy of the compiled kernel (None with the numpy twin).
 
     References
     ----------
     Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
     """
 
-    def __init__(self, problem, h=None, source=None, material=None, *, mesh=None, backend="numba", negative="raise"):
+    def __init__(
+        self, problem, h=None, source=None, material=None, *, mesh=None, backend="numba", threads=None, negative="raise"
+    ):
         if hasattr(problem, "silo"):
             silo = problem.silo
             h = problem.h if h is None else h
@@ -186,6 +194,12 @@ class MeshStepper(Stepper):
         self.arrays = mesh_kernels.DualArrays.from_dual(self.dual)
         n = self.dual.n_nodes
         self.kernel = mesh_kernels.numba_step(n) if backend == "numba" else mesh_kernels.step_numpy
+        self.policy = None
+        if backend == "numba":
+            from .threads import ThreadPolicy
+
+            self.policy = ThreadPolicy(mesh_kernels.worth_threads(n), threads)
+        self._args = None
         self.shape = (n,)
         self.points = self.dual.points
         self.volume = self.dual.volume
@@ -223,8 +237,21 @@ class MeshStepper(Stepper):
         """
         f, mass_rate = self.sources.at(t)
         mat = self.material
-        self.kernel(u, v, f, self.arrays, mat.alpha, mat.beta, mat.gamma, dt, u_out, v_out, self._stats)
+        args = (u, v, f, self.arrays, mat.alpha, mat.beta, mat.gamma, dt, u_out, v_out, self._stats)
+        if self.policy is None:
+            self.kernel(*args)
+        else:
+            self._args = args
+            self.policy.run(self._run_kernel)
+            self._args = None
         return StepStats(*self._stats.tolist()), mass_rate
+
+    def _run_kernel(self, threads):
+        """The compiled step on the arguments of the step under way, on this many threads."""
+        if threads == 1:
+            mesh_kernels.step_serial(*self._args)
+        else:
+            mesh_kernels.step_parallel(threads, *self._args)
 
     def stability_rate(self, stats):
         """The rate whose inverse bounds Δt, from a step's statistics."""
