@@ -6,6 +6,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.solvers import kernels
+from siloheap.solvers.control import TimeStepController
 from siloheap.solvers.state import State
 from siloheap.solvers.stepper import GridStepper
 from siloheap.solvers.threads import ThreadPolicy
@@ -142,11 +143,9 @@ def test_a_negative_rolling_layer_is_left_to_the_loop():
     u = np.zeros(stepper.shape)
     v = np.full(stepper.shape, 0.01)
     v[0, 10] = -0.5
-    values = {"rate": 100, "target": 1e9, "safety": 0.5, "max_steps": 10, "n_active": stepper.n_active,
-              "area": 1, "dim": 1, "t_until": np.inf, "spread_below": -np.inf, "v_change_below": -np.inf}  # fmt: skip
-    control = np.array([values.get(name, 0.0) for name in kernels.CONTROL], dtype=float)
-    n, end = stepper.block(u, v, np.empty_like(u), np.empty_like(v), control)
-    assert (n, kernels.BLOCK_ENDS[end]) == (0, "redo") and control[kernels.C_T] == 0
+    controller = TimeStepController(0.5, [1e9], 1e9)
+    n, steps = stepper.block(u, v, np.empty_like(u), np.empty_like(v), 0.0, 100.0, 0.0, 1e9, controller, Horizon(), 10)
+    assert n == 0 and kernels.BLOCK_ENDS[stepper._block[1]] == "redo" and steps["t"].size == 0
     with pytest.raises(sh.EvolutionError, match="negative rolling layer"):
         evolution.run(state=State(u, v))
 

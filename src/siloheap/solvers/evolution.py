@@ -228,8 +228,6 @@ class Evolution:
         one the loop must take itself (its failure is then reported by
         :meth:`_advance`).
         """
-        from . import kernels
-
         stepper, opts = self.stepper, self.options
         limit = stepper.block_steps
         if opts.max_steps is not None:
@@ -239,42 +237,21 @@ class Evolution:
         horizon = self._horizon(trackers, state)
         if horizon is None:
             return None
-        c = np.empty(len(kernels.CONTROL))
-        c[kernels.C_T] = state.t
-        c[kernels.C_RATE] = state.rate if math.isfinite(state.rate) else stepper.first_rate
-        c[kernels.C_STATE_RATE] = state.rate
-        c[kernels.C_POURED] = state.poured
-        c[kernels.C_TARGET] = control.next_target(state.t)
-        c[kernels.C_SAFETY] = control.safety
-        c[kernels.C_TIME_TOL] = control.time_tol
-        c[kernels.C_DT_MIN] = control.dt_min
-        c[kernels.C_FIRST_RATE] = stepper.first_rate
-        c[kernels.C_MASS_RATE] = stepper.mass_rate(state.t)
-        c[kernels.C_AREA] = stepper.area
-        c[kernels.C_N_ACTIVE] = stepper.n_active
-        c[kernels.C_DIM] = stepper.grid.dim
-        c[kernels.C_T_UNTIL] = horizon.t
-        c[kernels.C_SPREAD_BELOW] = horizon.spread
-        c[kernels.C_V_CHANGE_BELOW] = horizon.v_change_below
-        c[kernels.C_MAX_STEPS] = limit
-        n, _ = stepper.block(state.u, state.v, u_new, v_new, c)
+        target = control.next_target(state.t)
+        n, steps = stepper.block(
+            state.u, state.v, u_new, v_new, state.t, state.rate, state.poured, target, control, horizon, limit
+        )
         if n == 0:
             return None
         if n % 2:
             state.u, u_new = u_new, state.u
             state.v, v_new = v_new, state.v
         self.previous = (u_new, v_new)
-        records = stepper.records[:n].copy()
-        last = records[-1]
-        state.t = float(last[kernels.R_T])
-        state.dt = float(last[kernels.R_DT])
         state.steps += n
-        state.poured = float(last[kernels.R_POURED])
-        state.rate = float(last[kernels.R_STATE_RATE])
-        state.growth = float(last[kernels.R_GROWTH])
-        state.spread = float(last[kernels.R_SPREAD])
-        columns = records.T
-        return Steps(*(columns[kernels.RECORD.index(name)] for name in Steps._fields))
+        for name in ("t", "dt", "poured", "growth", "spread"):
+            setattr(state, name, float(steps[name][-1]))
+        state.rate = float(steps["state_rate"][-1])
+        return Steps(*(steps[name] for name in Steps._fields))
 
     def _limit_reached(self, state, control, start, wall_time):
         opts = self.options

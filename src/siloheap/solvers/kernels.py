@@ -46,6 +46,11 @@ span (:func:`open_spans`) without any mask, with the extremes taken as integer o
 keys in the same loop, which also show a NaN or an infinity (no separate check); beside
 walls with the mask, the extremes in a second pass over scratch rows.
 
+:func:`block_serial` and :func:`block_parallel` take several steps in one call, each
+with the time loop's own rule for Δt (:func:`propose_step`, :func:`stability_rate`,
+compiled here and called by the loop too): the loop's states bit for bit, without its
+Python side at every step (docs/performance.md §5).
+
 References
 ----------
 Finzi Vita, MASCOT 2015, §4; docs/method.md §5.

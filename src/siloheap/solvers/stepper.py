@@ -71,19 +71,23 @@ class Stepper(ABC):
             Σ |cell| f at time t: the mass poured per unit time during the step.
         """
 
-    def block(self, u, v, u_next, v_next, control):
-        """Up to ``control[C_MAX_STEPS]`` steps of the loop in one call (only where :attr:`block_steps` > 1).
+    def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
+        """Up to ``max_steps`` steps of the loop from (u, v) at time t in one call (where :attr:`block_steps` > 1).
 
-        See :func:`siloheap.solvers.kernels.block_serial` for the arguments and the
-        alternation of the states; :attr:`records` and :attr:`last_stats` receive the
-        steps.
+        Each step takes the loop's Δt (``controller``'s rule from the stability rate,
+        ``rate`` the state's, NaN before the first step), lands on ``target`` at the
+        latest, and the block ends at the trackers' ``horizon``
+        (:class:`~siloheap.solvers.trackers.Horizon`) or before a step the loop must
+        take itself. The states alternate between (u, v) and (u_next, v_next) (see
+        :func:`siloheap.solvers.kernels.block_serial`).
 
         Returns
         -------
         n : int
             Accepted steps.
-        end : int
-            Position in :data:`siloheap.solvers.kernels.BLOCK_ENDS`.
+        steps : dict of ndarray
+            The scalars of each accepted step by the names of
+            :data:`siloheap.solvers.kernels.RECORD`, n entries each.
         """
         raise NotImplementedError
 
@@ -204,6 +208,7 @@ class GridStepper(Stepper):
         self._block = (0, 0)
         self.records = np.empty((self.block_steps, len(kernels.RECORD)))
         self.last_stats = np.empty(kernels.N_STATS)
+        self._control = np.empty(len(kernels.CONTROL))
         # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
         self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
 
@@ -235,16 +240,35 @@ class GridStepper(Stepper):
         else:
             kernels.step_parallel(threads, *self._args)
 
-    def block(self, u, v, u_next, v_next, control):
+    def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
         kernels = self._kernels
-        control[kernels.C_MAX_STEPS] = self.policy.block_limit(min(int(control[kernels.C_MAX_STEPS]), self.block_steps))
+        c = self._control
+        c[kernels.C_T] = t
+        c[kernels.C_RATE] = rate if math.isfinite(rate) else self.first_rate
+        c[kernels.C_STATE_RATE] = rate
+        c[kernels.C_POURED] = poured
+        c[kernels.C_TARGET] = target
+        c[kernels.C_SAFETY] = controller.safety
+        c[kernels.C_TIME_TOL] = controller.time_tol
+        c[kernels.C_DT_MIN] = controller.dt_min
+        c[kernels.C_FIRST_RATE] = self.first_rate
+        c[kernels.C_MASS_RATE] = self.sources.static_total
+        c[kernels.C_AREA] = self.area
+        c[kernels.C_N_ACTIVE] = self.n_active
+        c[kernels.C_DIM] = self.grid.dim
+        c[kernels.C_T_UNTIL] = horizon.t
+        c[kernels.C_SPREAD_BELOW] = horizon.spread
+        c[kernels.C_V_CHANGE_BELOW] = horizon.v_change_below
+        c[kernels.C_MAX_STEPS] = self.policy.block_limit(min(max_steps, self.block_steps))
         self._args = (
             u, v, u_next, v_next, self.sources.rate, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
-            self._stats, self._spans, control, self.records, self.last_stats,
+            self._stats, self._spans, c, self.records, self.last_stats,
         )  # fmt: skip
         self.policy.run(self._run_block)
         self._args = None
-        return self._block
+        n = self._block[0]
+        records = self.records[:n].T.copy()
+        return n, dict(zip(kernels.RECORD, records))
 
     def _run_block(self, threads):
         """The compiled block on the arguments of the call under way; the steps it took."""
