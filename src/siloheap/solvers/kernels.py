@@ -923,13 +923,12 @@ def _block_propose(control):
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _block_judge(control, params, stats, records, last, n, dt, landing):
+def _block_judge(control, params, stats, records, n, dt, landing):
     """Judge one try of a block's step n: _RETRY, _ACCEPTED, or the code that ends the block.
 
     The loop's order: a non-finite value or poured mass first, then the stability of
     the try (a rejected try is repeated at the rate it showed), then a negative v. An
-    accepted step updates t, the rates and the mass poured in ``control``, its record
-    and ``last`` (its statistics).
+    accepted step updates t, the rates and the mass poured in ``control``, and its record.
     """
     total = stats[stats.shape[0] - 1]
     rate_now = stability_rate(
@@ -955,7 +954,6 @@ def _block_judge(control, params, stats, records, last, n, dt, landing):
     row[R_POURED] = poured
     row[R_GROWTH] = total[DU_VOLUME] / (dt * control[C_AREA])
     row[R_SPREAD] = (total[DU_MAX] - total[DU_MIN]) / mean if mean > 0 else math.inf
-    last[:] = total
     control[C_T] = t
     control[C_POURED] = poured
     control[C_STATE_RATE] = state_rate
@@ -994,7 +992,7 @@ def _block_end(control, records, n, landing):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
     n, code = 0, _RETRY
     while code == _RETRY:
         dt, landing = _block_propose(control)
@@ -1004,7 +1002,7 @@ def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, s
         params[DT] = dt
         _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_next, v_next, stats, spans)
         _reduce_rows(stats)
-        verdict = _block_judge(control, params, stats, records, last, n, dt, landing)
+        verdict = _block_judge(control, params, stats, records, n, dt, landing)
         if verdict == _ACCEPTED:
             u, v, u_next, v_next = u_next, v_next, u, v
             n += 1
@@ -1016,7 +1014,7 @@ def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, s
 
 
 @numba.njit(parallel=True, cache=True, error_model="numpy")
-def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
     ny = u.shape[0]
     chunks = min(ny, CHUNKS)
     n, code = 0, _RETRY
@@ -1030,7 +1028,7 @@ def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params,
             start, stop = c * ny // chunks, (c + 1) * ny // chunks
             _rows(start, stop, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_next, v_next, stats, spans)
         _reduce_rows(stats)
-        verdict = _block_judge(control, params, stats, records, last, n, dt, landing)
+        verdict = _block_judge(control, params, stats, records, n, dt, landing)
         if verdict == _ACCEPTED:
             u, v, u_next, v_next = u_next, v_next, u, v
             n += 1
@@ -1041,16 +1039,15 @@ def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params,
     return n, code
 
 
-def block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last):
+def block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
     """Up to ``control[C_MAX_STEPS]`` steps of the loop from (u, v), on the calling thread.
 
     The states alternate between (u, v) and (u_next, v_next): after n accepted steps
     the last is in (u_next, v_next) when n is odd, in (u, v) when it is even, and the
     one before it in the other pair. ``control`` (:data:`CONTROL`) carries the loop's
     scalars in and the first four out; ``records`` (rows of :data:`RECORD`, at least
-    max_steps of them) receives each accepted step, ``last`` (:data:`STATS`) the
-    statistics of the last one; ``params``, ``stats`` and ``spans`` are those of a
-    step.
+    max_steps of them) receives each accepted step; ``params``, ``stats`` and ``spans``
+    are those of a step.
 
     Returns
     -------
@@ -1059,16 +1056,16 @@ def block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, st
     end : int
         Why the block ended: a position in :data:`BLOCK_ENDS`.
     """
-    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last)
+    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records)
     return _block_serial(*args)
 
 
 def block_parallel(
-    threads, u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last
+    threads, u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records
 ):
     """:func:`block_serial` with each step on ``threads`` threads of numba's pool (the same numbers)."""
     previous = numba.get_num_threads()
-    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, last)
+    args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records)
     if previous == threads:
         return _block_parallel(*args)
     numba.set_num_threads(threads)

@@ -207,7 +207,6 @@ class GridStepper(Stepper):
         self._args = None
         self._block = (0, 0)
         self.records = np.empty((self.block_steps, len(kernels.RECORD)))
-        self.last_stats = np.empty(kernels.N_STATS)
         self._control = np.empty(len(kernels.CONTROL))
         # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
         self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
@@ -262,7 +261,7 @@ class GridStepper(Stepper):
         c[kernels.C_MAX_STEPS] = self.policy.block_limit(min(max_steps, self.block_steps))
         self._args = (
             u, v, u_next, v_next, self.sources.rate, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
-            self._stats, self._spans, c, self.records, self.last_stats,
+            self._stats, self._spans, c, self.records,
         )  # fmt: skip
         self.policy.run(self._run_block)
         self._args = None
