@@ -66,6 +66,7 @@ from numba import types
 from numba.extending import intrinsic, overload
 
 from .options import SLOPES, TRANSPORTS
+from .threads import on_threads
 
 __all__ = [
     "TRANSPORTS",
@@ -370,19 +371,8 @@ def step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats
 
 
 def step_parallel(threads, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans):
-    """The compiled step on ``threads`` threads of numba's pool (at most ``NUMBA_NUM_THREADS``).
-
-    The pool's thread count of the calling thread is restored afterwards.
-    """
-    previous = numba.get_num_threads()
-    if previous == threads:
-        _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
-        return
-    numba.set_num_threads(threads)
-    try:
-        _step_parallel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
-    finally:
-        numba.set_num_threads(previous)
+    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.solvers.threads.on_threads`)."""
+    on_threads(threads, _step_parallel, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
 
 
 @numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
@@ -991,32 +981,10 @@ def _block_end(control, records, n, landing):
     return _RETRY
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
-    n, code = 0, _RETRY
-    while code == _RETRY:
-        dt, landing = _block_propose(control)
-        if math.isnan(dt):
-            code = END_REDO
-            break
-        params[DT] = dt
-        _rows(0, u.shape[0], u, v, f, mask, inv_ext_x, inv_ext_y, params, u_next, v_next, stats, spans)
-        _reduce_rows(stats)
-        verdict = _block_judge(control, params, stats, records, n, dt, landing)
-        if verdict == _ACCEPTED:
-            u, v, u_next, v_next = u_next, v_next, u, v
-            n += 1
-            _block_record_change(control, records, n, v, v_next)
-            code = _block_end(control, records, n, landing)
-        else:
-            code = verdict
-    return n, code
-
-
-@numba.njit(parallel=True, cache=True, error_model="numpy")
-def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
+@numba.njit(inline="always", error_model="numpy")
+def _block_loop(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, chunks):
+    """The block's steps, each over ``chunks`` row chunks (a parallel loop where the caller is parallel)."""
     ny = u.shape[0]
-    chunks = min(ny, CHUNKS)
     n, code = 0, _RETRY
     while code == _RETRY:
         dt, landing = _block_propose(control)
@@ -1037,6 +1005,19 @@ def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params,
         else:
             code = verdict
     return n, code
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
+    return _block_loop(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, 1)
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _block_parallel(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
+    chunks = min(u.shape[0], CHUNKS)
+    return _block_loop(
+        u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records, chunks
+    )
 
 
 def block_serial(u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records):
@@ -1064,12 +1045,5 @@ def block_parallel(
     threads, u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records
 ):
     """:func:`block_serial` with each step on ``threads`` threads of numba's pool (the same numbers)."""
-    previous = numba.get_num_threads()
     args = (u, v, u_next, v_next, f, mask, inv_ext_x, inv_ext_y, params, stats, spans, control, records)
-    if previous == threads:
-        return _block_parallel(*args)
-    numba.set_num_threads(threads)
-    try:
-        return _block_parallel(*args)
-    finally:
-        numba.set_num_threads(previous)
+    return on_threads(threads, _block_parallel, *args)

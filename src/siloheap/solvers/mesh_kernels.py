@@ -71,6 +71,7 @@ from .kernels import (
     _min,
     combine_stats,
 )
+from .threads import on_threads
 
 __all__ = [
     "DualArrays",
@@ -235,16 +236,8 @@ def step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
 
 
 def step_parallel(threads, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
-    """The compiled step on ``threads`` threads of numba's pool; the pool's count is restored."""
-    previous = numba.get_num_threads()
-    if previous == threads:
-        _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
-        return
-    numba.set_num_threads(threads)
-    try:
-        _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
-    finally:
-        numba.set_num_threads(previous)
+    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.solvers.threads.on_threads`)."""
+    on_threads(threads, _step_parallel, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
 
 
 @numba.njit(inline="always", error_model="numpy")

@@ -47,6 +47,7 @@ __all__ = [
     "check_threads",
     "serial_blas",
     "with_serial_blas",
+    "on_threads",
     "PROBE_STEPS",
     "WARMUP_STEPS",
     "ABORT_FACTOR",
@@ -122,6 +123,24 @@ def with_serial_blas(function):
             return function(*args, **kwargs)
 
     return wrapper
+
+
+def on_threads(threads, function, *args):
+    """``function(*args)`` with numba's pool at ``threads`` threads for the calling thread.
+
+    For the compiled parallel steps (at most ``NUMBA_NUM_THREADS``); the pool's count is
+    restored afterwards.
+    """
+    import numba
+
+    previous = numba.get_num_threads()
+    if previous == threads:
+        return function(*args)
+    numba.set_num_threads(threads)
+    try:
+        return function(*args)
+    finally:
+        numba.set_num_threads(previous)
 
 
 def numba_threads():
