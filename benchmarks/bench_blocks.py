@@ -14,7 +14,6 @@ be). Expected run time: about 3 minutes on 2 cores.
 """
 
 import argparse
-import contextlib
 import os
 import time
 
@@ -92,7 +91,7 @@ def main():
     parser.add_argument("--cases", nargs="+", choices=list(CASES), default=list(CASES))
     args = parser.parse_args()
     for label in ("idle", "busy"):
-        with busy_process() if label == "busy" else contextlib.nullcontext():
+        with busy_process(int(label == "busy")):
             for name in args.cases:
                 compare(name, label, args.repeats)
 

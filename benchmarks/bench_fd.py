@@ -33,7 +33,6 @@ Target: end to end at 1001² ≥ 55 % of the same-streams ceiling. Expected run 
 """
 
 import argparse
-import contextlib
 import os
 import time
 
@@ -249,7 +248,7 @@ def main():
     from bench_threads import busy_process  # benchmarks/ is the script's directory
 
     for label in ("idle", "busy") if args.busy else ("idle",):
-        with busy_process() if label == "busy" else contextlib.nullcontext():
+        with busy_process(int(label == "busy")):
             print(f"-- {label}" + (": one background process spinning" if label == "busy" else ""))
             table(args, pool, bound)
     print(f"load average after: {os.getloadavg()[0]:.2f}")

@@ -62,13 +62,11 @@ def main(argv=None):
     parser.add_argument("--max-nodes", type=float, default=1e6)
     parser.add_argument("--busy", action="store_true", help="beside one busy background process")
     args = parser.parse_args(argv)
-    if args.busy:
-        from bench_threads import busy_process  # benchmarks/ is the script's directory
+    from bench_threads import busy_process  # benchmarks/ is the script's directory
 
-        with busy_process():
+    with busy_process(int(args.busy)):
+        if args.busy:
             print("-- beside one busy background process")
-            table(args)
-    else:
         table(args)
 
 

@@ -155,13 +155,11 @@ def main():
     parser.add_argument("--seconds", type=float, default=2.0)
     parser.add_argument("--busy", action="store_true", help="beside one busy background process")
     args = parser.parse_args()
-    if args.busy:
-        from bench_threads import busy_process  # benchmarks/ is the script's directory
+    from bench_threads import busy_process  # benchmarks/ is the script's directory
 
-        with busy_process():
+    with busy_process(int(args.busy)):
+        if args.busy:
             print("-- beside one busy background process")
-            table(args)
-    else:
         table(args)
 
 

@@ -40,10 +40,11 @@ MODES = ("serial", "fixed", "auto")
 
 @contextlib.contextmanager
 def busy_process(count=1):
-    """``count`` background processes that spin on a core each, for the duration of the block."""
+    """``count`` background processes that spin on a core each, for the duration of the block (0: none)."""
     procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
     try:
-        time.sleep(0.5)  # let them reach the scheduler
+        if procs:
+            time.sleep(0.5)  # let them reach the scheduler
         yield
     finally:
         for proc in procs:
@@ -112,7 +113,7 @@ def main(argv=None):
     print(numba.threading_layer())
     summary = {}
     for label in ("idle", "busy"):
-        with busy_process() if label == "busy" else contextlib.nullcontext():
+        with busy_process(int(label == "busy")):
             summary[label] = compare(args.n, args.steps, label, args.repeats, args.modes)
             for n in args.sizes:
                 compare(n, args.size_steps, label, 1, args.modes)
