@@ -45,7 +45,7 @@ import scipy.sparse.linalg as spla
 from ..errors import CaseError, EvolutionError
 from ..problem.domains import Disk, Interval
 from .exact import flux_1d
-from .threads import serial_blas
+from .threads import with_serial_blas
 
 __all__ = ["ModeRow", "ContinuumStability", "operator", "continuum_stability", "DEFAULT_CELLS", "DEFAULT_ORDERS"]
 
@@ -247,6 +247,7 @@ class ContinuumStability:
         }
 
 
+@with_serial_blas
 def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
     """The continuum's leading eigenvalue for each angular order.
 
@@ -292,8 +293,7 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
     ratio = cells[-1] / cells[-2]
     for m in orders:
         best = None
-        with serial_blas():
-            paths = _track(case, int(m), cells, base)
+        paths = _track(case, int(m), cells, base)
         for path in paths:
             # First order in 1/N: λ(N) ≈ λ∞ + C/N.
             limit = (ratio * path[-1] - path[-2]) / (ratio - 1)
