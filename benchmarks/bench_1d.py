@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 import siloheap as sh
-from siloheap.interfaces.compare import table1
-from siloheap.solvers.trackers import Tracker
+from siloheap.analyses.compare import table1
+from siloheap.evolution.trackers import Tracker
 
 
 def best_of(repeats, func):

@@ -21,8 +21,8 @@ import numpy as np
 from bench_threads import busy_process  # benchmarks/ is the script's directory
 
 import siloheap as sh
-from siloheap.solvers.stepper import GridStepper
-from siloheap.solvers.trackers import Tracker
+from siloheap.evolution.grid.stepper import GridStepper
+from siloheap.evolution.trackers import Tracker
 
 
 class EveryStep(Tracker):

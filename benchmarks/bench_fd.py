@@ -40,8 +40,8 @@ import numba
 import numpy as np
 
 import siloheap as sh
-from siloheap.solvers import kernels
-from siloheap.solvers.threads import ThreadPolicy
+from siloheap.evolution.grid import kernels
+from siloheap.threads import ThreadPolicy
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8

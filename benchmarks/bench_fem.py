@@ -7,7 +7,7 @@ Neumann solves, the .npz output — and reports its wall time, the time of each 
 and the peak memory (resident set) of the process. The growth exponent of time and
 memory is the least-squares slope in log-log. Then the same process solves again on
 the same silo and h with another source (a repeated solve: the mesh, the Laplacian and
-its AMG hierarchy come from the cache of :mod:`siloheap.solvers.fem`) and reports that
+its AMG hierarchy come from the cache of :mod:`siloheap.solutions.paper`) and reports that
 solve's stages. Target: the 10⁶-node disk in under 30 s on 2 cores. Expected run
 time: about two minutes.
 """
@@ -27,7 +27,7 @@ CHILD = r"""
 import json, resource, sys, time
 start = time.perf_counter()
 import siloheap as sh
-from siloheap.solvers.fem import solve_similarity
+from siloheap.solutions.paper import solve_similarity
 h, out = float(sys.argv[1]), sys.argv[2]
 case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 1.0)], h=h)
 result = solve_similarity(case)

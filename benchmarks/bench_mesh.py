@@ -6,13 +6,13 @@ against a trivial stencil that moves the same data.
 Measured in one run, on this machine, at about 10⁵ and 10⁶ nodes of the unit disk, on a smooth heap
 (u = 0.5 (1 − r) with 1 % noise, v = 0.1 ± 10 %, the central ball's source):
 
-* ``mesh``: the compiled median-dual step (:mod:`siloheap.solvers.mesh_kernels`) on Triangle's mesh
+* ``mesh``: the compiled median-dual step (:mod:`siloheap.evolution.mesh.kernels`) on Triangle's mesh
   (``mesh_silo``, nodes in Triangle's order) and on the same mesh with its nodes sorted along a
   Morton (Z-order) curve;
 * ``same streams``: a trivial stencil that reads every array the mesh step reads — u, v, f, 1/|C|, |C|
   and the slot arrays, with the gathers u[j], v[j] and u[k] of the sectors — and writes u and v, with
   one multiply-add per value: the cost of the data movement alone on this footprint;
-* ``grid``: the Cartesian kernel (:mod:`siloheap.solvers.kernels`) on the masked grid of the same disk
+* ``grid``: the Cartesian kernel (:mod:`siloheap.evolution.grid.kernels`) on the masked grid of the same disk
   with about as many active nodes.
 
 Each is timed serially (CPU time of the calling thread, best of repeated batches, so that other load on
@@ -31,8 +31,9 @@ import siloheap as sh
 from siloheap.discretisations.dual import DualMesh
 from siloheap.discretisations.grid import Grid
 from siloheap.discretisations.mesh import mesh_silo
-from siloheap.solvers import kernels, mesh_kernels
-from siloheap.solvers.mesh_kernels import DualArrays
+from siloheap.evolution.grid import kernels
+from siloheap.evolution.mesh import kernels as mesh_kernels
+from siloheap.evolution.mesh.kernels import DualArrays
 
 #: Nodes per unit area of Triangle's mesh with mean edge h (measured on disks, 1.22–1.23): n ≈ DENSITY · |Ω| / h².
 DENSITY = 1.22

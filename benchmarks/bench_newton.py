@@ -37,8 +37,8 @@ CHILD = r"""
 import json, resource, sys, time
 start = time.perf_counter()
 import siloheap as sh
-from siloheap.solvers.fem import solve_similarity
-from siloheap.solvers.newton import solve_true_similarity
+from siloheap.solutions.paper import solve_similarity
+from siloheap.solutions.true import solve_true_similarity
 h, method = float(sys.argv[1]), sys.argv[2]
 case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.4, 0.1], 0.25, 1.0)], h=h)
 if method == "paper":
@@ -118,8 +118,8 @@ ACCURACY_H = (0.05, 0.025, 0.0125)
 def accuracy():
     import siloheap as sh
     from siloheap.discretisations.mesh import mesh_silo
-    from siloheap.solvers import newton
-    from siloheap.solvers.fem import solve_similarity
+    from siloheap.solutions import true as newton
+    from siloheap.solutions.paper import solve_similarity
 
     print("| silo | h | nodes | ‖ΔU‖∞ (min 0) | ‖ΔU‖∞ (mean 0) | ‖ΔV‖∞ (cells) | ‖ΔV‖₁/|Ω| | paper exchange max / mean "
           "| residual true | residual paper | Newton steps (δ₀) | max slope true / paper |")  # fmt: skip

@@ -6,7 +6,7 @@ automatically, on an idle machine and beside one busy process.
 The run to similarity on the N² unit square with the central ball f = 1 on
 B((0.5, 0.5), 0.1) (13 010 steps at N = 201), three ways: ``threads=1`` (serial),
 ``fixed`` (every step parallel on numba's threads: the behaviour before the policy) and
-``auto`` (the default, :class:`siloheap.solvers.threads.ThreadPolicy`); first idle, then
+``auto`` (the default, :class:`siloheap.threads.ThreadPolicy`); first idle, then
 with one background process spinning (``python -c "while True: pass"``, started and
 ended here). Then the same for a fixed number of steps on larger grids (``--sizes``).
 Each line gives the wall time, its ratio to the last serial run and the load average when
@@ -32,8 +32,8 @@ import numpy as np
 from bench_fd import square_case  # benchmarks/ is the script's directory
 
 import siloheap as sh
-from siloheap.solvers import kernels
-from siloheap.solvers.threads import ThreadPolicy
+from siloheap.evolution.grid import kernels
+from siloheap.threads import ThreadPolicy
 
 MODES = ("serial", "fixed", "auto")
 

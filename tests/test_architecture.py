@@ -17,7 +17,7 @@ import siloheap as sh
 from siloheap.discretisations.grid import Grid
 from siloheap.problem.domains import Silo
 from siloheap.problem.sources import _Term
-from siloheap.solvers.exact import similarity_radial
+from siloheap.solutions.exact import similarity_radial
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "case-files.md"
 
@@ -171,7 +171,7 @@ def test_one_number_check_everywhere(value, reason):
 
 def test_resume_is_refused_for_another_case_and_accepted_to_go_further(tmp_path):
     """Evolution.resume checks the problem and the numerical options; the stop conditions may change."""
-    from siloheap.solvers.trackers import Checkpoint
+    from siloheap.evolution.trackers import Checkpoint
 
     case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=0.05)
     path = tmp_path / "state.npz"

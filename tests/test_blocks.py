@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.solvers import kernels
-from siloheap.solvers.control import TimeStepController
-from siloheap.solvers.state import State
-from siloheap.solvers.stepper import GridStepper
-from siloheap.solvers.threads import ThreadPolicy
-from siloheap.solvers.trackers import Horizon, Tracker
+from siloheap.evolution.grid import kernels
+from siloheap.evolution.control import TimeStepController
+from siloheap.evolution.state import State
+from siloheap.evolution.grid.stepper import GridStepper
+from siloheap.threads import ThreadPolicy
+from siloheap.evolution.trackers import Horizon, Tracker
 
 from .test_threads import FakeMachine
 

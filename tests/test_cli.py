@@ -200,5 +200,5 @@ def test_numerical_failure_exits_1_and_keeps_the_state(write_case, tmp_path, cap
     code, out, err = _run(capsys, "evolve", case, "--checkpoint", state)
     assert code == 1 and out == ""
     assert err.count("\n") == 1 and "evolution failed" in err and str(state) in err
-    _, _, saved = __import__("siloheap.solvers.trackers", fromlist=["load_checkpoint"]).load_checkpoint(state)
+    _, _, saved = __import__("siloheap.evolution.trackers", fromlist=["load_checkpoint"]).load_checkpoint(state)
     assert np.all(np.isfinite(saved.v))

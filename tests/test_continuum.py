@@ -6,8 +6,8 @@ import pytest
 
 import siloheap as sh
 from siloheap.errors import CaseError
-from siloheap.solvers import stability as st
-from siloheap.solvers.continuum import continuum_stability, operator
+from siloheap.stability import semidiscrete as st
+from siloheap.stability.continuum import continuum_stability, operator
 
 
 def box_case(intensity, h=0.01, material=None):

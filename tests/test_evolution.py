@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.interfaces.compare import observed_orders
-from siloheap.solvers.trackers import Checkpoint, Tracker, load_checkpoint
+from siloheap.analyses.compare import observed_orders
+from siloheap.evolution.trackers import Checkpoint, Tracker, load_checkpoint
 
 SUPPORTS = {
     "central": [sh.Box([0.45], [0.55], 0.1)],

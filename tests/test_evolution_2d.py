@@ -7,9 +7,9 @@ import pytest
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
 from siloheap.discretisations.mesh import mesh_silo
-from siloheap.interfaces.compare import compare_runs, observed_orders
-from siloheap.solvers.exact import exact_at
-from siloheap.solvers.trackers import Checkpoint, load_checkpoint
+from siloheap.analyses.compare import compare_runs, observed_orders
+from siloheap.solutions.exact import exact_at
+from siloheap.evolution.trackers import Checkpoint, load_checkpoint
 
 from .test_evolution import MinV, StopAfter
 

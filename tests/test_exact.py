@@ -5,7 +5,7 @@ import pytest
 from scipy import integrate
 
 import siloheap as sh
-from siloheap.solvers.exact import example1, example2, similarity_1d, similarity_radial
+from siloheap.solutions.exact import example1, example2, similarity_1d, similarity_radial
 
 ROUNDOFF = 1e-12  # the formulas are evaluated to round-off; quadrature to ~1e-14 relative
 

@@ -6,11 +6,11 @@ import skfem
 from skfem.helpers import dot, grad
 
 import siloheap as sh
-import siloheap.solvers.fem
+import siloheap.solutions.paper
 from siloheap.discretisations.mesh import mesh_silo
-from siloheap.interfaces.compare import observed_orders
-from siloheap.solvers.exact import example1, similarity_1d
-from siloheap.solvers.fem import P1Space, solve_neumann
+from siloheap.analyses.compare import observed_orders
+from siloheap.solutions.exact import example1, similarity_1d
+from siloheap.solutions.paper import P1Space, solve_neumann
 
 
 def _case(h, source=None, material=None):
@@ -103,6 +103,6 @@ def test_solvers_agree_and_constraint_holds():
     x_amg, info = solve_neumann(space.stiffness(), b, ones, "amg")
     assert abs(ones @ x_direct) < 1e-14 and abs(ones @ x_amg) < 1e-14
     np.testing.assert_allclose(x_amg, x_direct, atol=1e-8 * np.abs(x_direct).max())
-    assert info["solver"] == "amg" and info["residual"] <= siloheap.solvers.fem.AMG_RTOL
+    assert info["solver"] == "amg" and info["residual"] <= siloheap.solutions.paper.AMG_RTOL
     with pytest.raises(sh.CaseError, match="not compatible"):
         solve_neumann(space.stiffness(), b + ones, ones)

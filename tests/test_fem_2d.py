@@ -5,9 +5,9 @@ import pytest
 
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
-from siloheap.interfaces.compare import observed_orders
-from siloheap.solvers.exact import similarity_radial
-from siloheap.solvers.fem import P1Space
+from siloheap.analyses.compare import observed_orders
+from siloheap.solutions.exact import similarity_radial
+from siloheap.solutions.paper import P1Space
 
 
 def _disk_errors(source, material, hs, far=0.0):

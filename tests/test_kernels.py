@@ -4,7 +4,7 @@ serial and parallel, with the open spans given or computed; the spans are what t
 import numpy as np
 import pytest
 
-from siloheap.solvers import kernels
+from siloheap.evolution.grid import kernels
 
 ROUNDOFF = 1e-12
 

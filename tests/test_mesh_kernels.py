@@ -14,10 +14,11 @@ import siloheap as sh
 from siloheap.discretisations.dual import DualMesh
 from siloheap.discretisations.grid import Grid
 from siloheap.discretisations.mesh import courant_triangulation, mesh_silo
-from siloheap.solvers import kernels, mesh_kernels
-from siloheap.solvers.exact import similarity_radial
-from siloheap.solvers.mesh_kernels import DualArrays, StepStats
-from siloheap.solvers.mesh_stepper import MeshStepper
+from siloheap.evolution.grid import kernels
+from siloheap.evolution.mesh import kernels as mesh_kernels
+from siloheap.solutions.exact import similarity_radial
+from siloheap.evolution.mesh.kernels import DualArrays, StepStats
+from siloheap.evolution.mesh.stepper import MeshStepper
 
 ROUNDOFF = 1e-12
 #: The evolution's default fraction of the stability bound.
@@ -433,7 +434,7 @@ def test_cylinder_at_h_00625_does_not_settle_as_the_continuum_predicts():
     h = 0.00625 (9.8·10⁴ nodes) its slowest modes decay at about 0.02 (measured: the Jacobian's
     m = 30, 40 pairs at −0.025, −0.022): the spread falls to 3e-3 by t = 20 and is still above tol at
     t = 40 (measured 2.1e-3 – 3.6e-3 from t = 20 to 58), where at h = 0.0125 it stops at 22.6."""
-    from siloheap.solvers.continuum import continuum_stability
+    from siloheap.stability.continuum import continuum_stability
 
     case = sh.Case(silo=DISK, source=CENTRAL_BALL, h=0.00625)
     assert continuum_stability(case, orders=(30, 40)).unstable_orders == [30, 40]

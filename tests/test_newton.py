@@ -11,9 +11,9 @@ import pytest
 
 import siloheap as sh
 from siloheap.discretisations.mesh import Mesh, mesh_silo
-from siloheap.solvers import newton
-from siloheap.solvers.exact import similarity_1d, similarity_radial
-from siloheap.solvers.fem import solve_similarity
+from siloheap.solutions import true as newton
+from siloheap.solutions.exact import similarity_1d, similarity_radial
+from siloheap.solutions.paper import solve_similarity
 
 
 def _fitted_order(hs, errors):

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 
 import siloheap as sh
-from siloheap.solvers.trackers import ProgressBar
+from siloheap.evolution.trackers import ProgressBar
 
 
 def test_import_is_light():
@@ -27,7 +27,7 @@ def test_progress_bar_draws_on_request(capsys):
     """The bar reports simulated time and step on standard error; the numbers are the run's."""
     case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=0.05)
     bar = ProgressBar(enabled=True)
-    import siloheap.solvers.trackers as trackers
+    import siloheap.evolution.trackers as trackers
 
     interval, trackers.PROGRESS_INTERVAL = trackers.PROGRESS_INTERVAL, 0.0
     try:

@@ -63,8 +63,8 @@ def no_computation(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("computed before checking the outputs")
 
-    monkeypatch.setattr("siloheap.solvers.similarity.similarity", refuse)
-    monkeypatch.setattr("siloheap.solvers.evolution.Evolution.run", refuse)
+    monkeypatch.setattr("siloheap.solutions.solve.similarity", refuse)
+    monkeypatch.setattr("siloheap.evolution.loop.Evolution.run", refuse)
 
 
 # 1. Output locations, checked before any computation.
@@ -274,7 +274,7 @@ def test_options_that_mean_nothing_are_refused(capsys, case_file, argv, needle):
 
 
 def test_ctrl_c_saves_the_checkpoint_and_exits_130(capsys, case_file, tmp_path, monkeypatch):
-    from siloheap.solvers.trackers import Tracker
+    from siloheap.evolution.trackers import Tracker
 
     class Interrupt(Tracker):
         def handle(self, evolution, state):
@@ -282,7 +282,7 @@ def test_ctrl_c_saves_the_checkpoint_and_exits_130(capsys, case_file, tmp_path, 
                 raise KeyboardInterrupt
 
     real = cli.ProgressBar if hasattr(cli, "ProgressBar") else None
-    monkeypatch.setattr("siloheap.solvers.trackers.ProgressBar", lambda enabled=None: Interrupt())
+    monkeypatch.setattr("siloheap.evolution.trackers.ProgressBar", lambda enabled=None: Interrupt())
     state = tmp_path / "state.npz"
     err = _one_line_error(capsys, ["evolve", case_file(), "--checkpoint", state], status=130)
     assert "interrupted" in err and str(state) in err

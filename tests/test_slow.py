@@ -3,7 +3,7 @@
 import pytest
 
 import siloheap as sh
-from siloheap.interfaces.compare import observed_orders, table1
+from siloheap.analyses.compare import observed_orders, table1
 
 from .test_fem_2d import _disk_errors
 

@@ -1,4 +1,4 @@
-"""Linear stability of the discrete similarity state (siloheap.solvers.stability).
+"""Linear stability of the discrete similarity state (siloheap.stability.semidiscrete).
 
 The semi-discrete system is d(u, v)/dt = R(u, v), R_u = e(u)v, R_v = G(u, v) + f − e(u)v,
 e = γ(α − |Du|) (docs/stability.md). The similarity state solves R(U, V) = (c, 0)
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.solvers import stability as st
+from siloheap.stability import semidiscrete as st
 
 BOX_1D = (0.4, 0.6)
 
@@ -41,7 +41,7 @@ def state_1d():
 
 def _kernel_rate(semi, u, v, dt):
     """(one kernel step − state)/Δt: the kernel's reading of R."""
-    from siloheap.solvers import kernels
+    from siloheap.evolution.grid import kernels
 
     g = semi.grid
     u_out, v_out = np.empty_like(u), np.empty_like(v)

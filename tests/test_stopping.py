@@ -9,7 +9,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.interfaces.cli import EXIT_UNSTABLE, main
-from siloheap.solvers.exact import similarity_1d
+from siloheap.solutions.exact import similarity_1d
 
 
 def _box(intensity, h=0.02, **options):

@@ -11,9 +11,10 @@ import pytest
 
 import siloheap as sh
 from siloheap.errors import CaseError
-from siloheap.solvers import kernels, threads
-from siloheap.solvers.stepper import GridStepper
-from siloheap.solvers.threads import ThreadPolicy
+from siloheap.evolution.grid import kernels
+from siloheap import threads
+from siloheap.evolution.grid.stepper import GridStepper
+from siloheap.threads import ThreadPolicy
 
 
 def _holed_state(shape, seed):
@@ -161,7 +162,7 @@ def test_numba_num_threads_is_respected():
     """NUMBA_NUM_THREADS=1: the stepper never runs the parallel kernel (checked in a fresh process)."""
     code = (
         "import siloheap as sh\n"
-        "from siloheap.solvers import kernels\n"
+        "from siloheap.evolution.grid import kernels\n"
         "case = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=1 / 200)\n"
         "ev = sh.Evolution(case, case.evolution.replace(max_steps=30))\n"
         "calls = []\n"
@@ -237,7 +238,8 @@ def test_the_sparse_solvers_run_blas_on_one_thread(solver, monkeypatch):
     the similarity solvers and the stability analysis run them on one thread, and restore the pool."""
     from threadpoolctl import threadpool_limits
 
-    from siloheap.solvers import fem, newton, stability
+    from siloheap.solutions import paper as fem, true as newton
+    from siloheap.stability import semidiscrete as stability
 
     seen = []
     solve = fem._solve_neumann

@@ -10,7 +10,7 @@ interpolation. The same on an ellipse.
 import numpy as np
 
 import siloheap as sh
-from siloheap.interfaces.compare import observed_orders
+from siloheap.analyses.compare import observed_orders
 
 HS = (0.1, 0.05, 0.025)
 

@@ -13,8 +13,8 @@ from .problem.domains import Annulus, Disk, Ellipse, Interval, LShape, Polygon, 
 from .problem.material import Material
 from .problem.sources import Ball, Box, Function, Point, Source, Uniform
 from .results import EvolutionResult, SimilarityResult, load_result
-from .solvers.evolution import Evolution, EvolutionOptions, State, evolve
-from .solvers.similarity import similarity
+from .evolution.loop import Evolution, EvolutionOptions, State, evolve
+from .solutions.solve import similarity
 
 __all__ = [
     "__version__",

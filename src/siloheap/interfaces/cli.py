@@ -266,7 +266,7 @@ def cmd_check(args):
 
 def cmd_similarity(args):
     from ..problem.case import load_case
-    from ..solvers.similarity import similarity
+    from ..solutions.solve import similarity
 
     _check_outputs(args, OUT_SUFFIXES["similarity"])
     if args.solver is not None and args.method == "exact":
@@ -306,8 +306,8 @@ def cmd_similarity(args):
 
 def cmd_evolve(args):
     from ..problem.case import load_case
-    from ..solvers.evolution import Evolution
-    from ..solvers.trackers import Checkpoint, ProgressBar
+    from ..evolution.loop import Evolution
+    from ..evolution.trackers import Checkpoint, ProgressBar
 
     if args.checkpoint_every is not None and args.checkpoint is None:
         raise CaseError("--checkpoint-every", "needs --checkpoint (the file to write)")
@@ -380,7 +380,7 @@ def cmd_evolve(args):
 
 def cmd_compare(args):
     from ..problem.case import load_case
-    from .compare import compare
+    from ..analyses.compare import compare
 
     case = load_case(args.case)
     summary = compare(case)
@@ -389,7 +389,7 @@ def cmd_compare(args):
 
 def cmd_stability(args):
     from ..problem.case import load_case
-    from ..solvers.stability import scan, similarity_state, stability
+    from ..stability.semidiscrete import scan, similarity_state, stability
 
     case = load_case(args.case)
     if args.orders is not None and not args.continuum:
@@ -435,7 +435,7 @@ def cmd_stability(args):
 
 
 def _continuum_stability(case, args):
-    from ..solvers.continuum import continuum_stability
+    from ..stability.continuum import continuum_stability
 
     result = continuum_stability(case, orders=args.orders)
     if args.json:
@@ -462,7 +462,7 @@ def _continuum_stability(case, args):
 
 
 def cmd_table1(args):
-    from .compare import TABLE1_H, table1
+    from ..analyses.compare import TABLE1_H, table1
 
     hs = tuple(args.h) if args.h else TABLE1_H
     for h in hs:

@@ -1,6 +1,6 @@
 """Figures of the stability analysis: σ(c) with the critical intensity, and unstable modes.
 
-Each function computes what it draws (through :mod:`siloheap.solvers.stability`),
+Each function computes what it draws (through :mod:`siloheap.stability.semidiscrete`),
 writes a PNG and the numbers behind it (JSON) into ``out``, and returns the paths
 written; ``quick=True`` uses coarse grids, for tests. α = β = γ = 1 throughout.
 
@@ -17,7 +17,7 @@ import numpy as np
 from ..problem.case import Case
 from ..problem.domains import Disk, Interval, Rectangle
 from ..problem.sources import Ball, Box
-from ..solvers import stability as st
+from ..stability import semidiscrete as st
 
 __all__ = [
     "figure_sigma_of_c",
@@ -197,7 +197,7 @@ def figure_continuum_orders(out, quick=False):
     similarity solution (docs/stability.md §6): at I = 1 the waves along the wall grow
     from m = 18 on, at I = 0.5 from m ≈ 65, at I = 0.2 no order up to 100 grows.
     """
-    from ..solvers.continuum import continuum_stability
+    from ..stability.continuum import continuum_stability
 
     plotting = _plotting()
     orders = tuple(range(0, 101, 10)) if quick else tuple(range(0, 101))

@@ -46,8 +46,8 @@ def _field(ax, points, cells, values, title, cmap="viridis", limits=None, per_ce
 def figure_true_vs_paper(out, quick=False):
     """The annulus with an off-centre inlet: true similarity solution, the paper's, and their difference."""
     from ..discretisations.mesh import mesh_silo
-    from ..solvers.fem import solve_similarity
-    from ..solvers.newton import solve_true_similarity
+    from ..solutions.paper import solve_similarity
+    from ..solutions.true import solve_true_similarity
     from . import plotting
 
     case = annulus_case(0.05 if quick else 0.0125)

@@ -18,10 +18,10 @@ from ..problem.case import Case
 from ..problem.domains import Disk, Interval, Rectangle
 from ..problem.material import Material
 from ..problem.sources import Ball, Box, Point
-from ..solvers.evolution import EvolutionOptions, evolve
-from ..solvers.exact import example1, example2, similarity_1d
-from ..solvers.similarity import similarity
-from .compare import compare_runs
+from ..evolution.loop import EvolutionOptions, evolve
+from ..solutions.exact import example1, example2, similarity_1d
+from ..solutions.solve import similarity
+from ..analyses.compare import compare_runs
 
 __all__ = [
     "make_paper",
@@ -152,7 +152,7 @@ def table1_markdown(table):
 
 def write_table1(out, quick=False):
     """The convergence table as Markdown and CSV."""
-    from .compare import TABLE1_H, table1
+    from ..analyses.compare import TABLE1_H, table1
 
     hs = (0.025, 0.0125) if quick else TABLE1_H
     table = table1(hs)

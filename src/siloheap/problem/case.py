@@ -22,7 +22,7 @@ A case file looks like::
     [grid]
     h = 0.01                         # FD grid spacing / FE target mesh size
 
-    [evolution]                      # optional, see siloheap.solvers.options.EvolutionOptions
+    [evolution]                      # optional, see siloheap.problem.options.EvolutionOptions
     tol = 1e-3
 
 The problem is the silo, the material and the source. A case also carries the size
@@ -45,7 +45,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from ..solvers.options import EvolutionOptions
+from .options import EvolutionOptions
 from .domains import Silo
 from .material import Material
 from .sources import Source, _Term
@@ -68,7 +68,7 @@ class Case:
     h : float
         Grid spacing of the evolution and target mesh size of the finite elements.
     material : siloheap.problem.material.Material, optional
-    evolution : siloheap.solvers.options.EvolutionOptions, optional
+    evolution : siloheap.problem.options.EvolutionOptions, optional
     title : str, optional
     """
 

@@ -1,6 +1,6 @@
 """Settings of the time evolution: the ``[evolution]`` table of a case file.
 
-Plain data, checked when made; the loop (:mod:`siloheap.solvers.evolution`) reads
+Plain data, checked when made; the loop (:mod:`siloheap.evolution.loop`) reads
 them. The meaning and measured defaults of each are in docs/method.md §5.
 """
 
@@ -42,7 +42,7 @@ class EvolutionOptions(schema.Table):
     tol : float
         Similarity criterion: stop when (max δu − min δu)/mean δu < tol. Default 1e-3.
     safety : float
-        Δt as a fraction of the stability bound (:func:`siloheap.solvers.kernels.stability_rate`),
+        Δt as a fraction of the stability bound (:func:`siloheap.evolution.grid.kernels.stability_rate`),
         in (0, 1]. Default 0.4 (:data:`SAFETY`): measured, every 1D and 2D test case
         stops at 0.7; at 1.0 the strong 1D sources oscillate forever.
     t_max : float

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import CaseError
 from ..results import write_atomic
-from .options import NUMERICAL_OPTIONS
+from ..problem.options import NUMERICAL_OPTIONS
 from .state import State
 
 __all__ = [
@@ -220,7 +220,7 @@ class StabilityCheck(Tracker):
     and an antisymmetric unstable mode needs a long time to grow out of 1e-16. The
     state is polished by Newton's method on the scheme's steady equations and the
     rightmost eigenvalue of the linearised scheme near the real axis is computed
-    (:func:`siloheap.solvers.stability.stability`, one window); if it has σ > 0 the run ends as
+    (:func:`siloheap.stability.semidiscrete.stability`, one window); if it has σ > 0 the run ends as
     ``"unstable"``, not ``"similarity"``. Only the Cartesian grid's default scheme
     (conservative, Godunov) on up to ``STABILITY_CHECK_MAX_NODES`` nodes is checked.
 
@@ -251,7 +251,7 @@ class StabilityCheck(Tracker):
         if not self.applies(evolution):
             self.summary = {"checked": False, "reason": "not checked here: use siloheap stability"}
             return None
-        from .stability import SemiDiscrete, SimilarityState, newton_similarity, stability
+        from ..stability.semidiscrete import SemiDiscrete, SimilarityState, newton_similarity, stability
 
         stepper = evolution.stepper
         semi = SemiDiscrete.from_case(evolution.case)
@@ -553,7 +553,7 @@ def check_resumable(path, saved_case, saved_options, case, options):
     saved_case, saved_options : dict
         What :func:`load_checkpoint` read.
     case : siloheap.problem.case.Case
-    options : siloheap.solvers.options.EvolutionOptions
+    options : siloheap.problem.options.EvolutionOptions
 
     Raises
     ------

@@ -5,7 +5,7 @@ r"""One step of the two-layer model on the median-dual cells of a triangulation:
     v^{n+1}_i = \frac{v^n_i + \Delta t\,(G_i + f_i)}{1 + \Delta t\,e_i}, \qquad
     u^{n+1}_i = u^n_i + \Delta t\, e_i\, v^{n+1}_i, \qquad e_i = \gamma(\alpha - |Du|_i),
 
-the step of :mod:`siloheap.solvers.kernels` — explicit transport, pointwise implicit
+the step of :mod:`siloheap.evolution.grid.kernels` — explicit transport, pointwise implicit
 exchange — on the control volumes C_i of :class:`~siloheap.discretisations.dual.DualMesh`:
 
 * **transport**, upwind two-point fluxes with the P1 transmissibility T_ij ≥ 0:
@@ -33,7 +33,7 @@ exchange — on the control volumes C_i of :class:`~siloheap.discretisations.dua
   Courant triangulation, whose sectors are the grid's four quadrants, it is
   :math:`g_x^2 + g_y^2` with :math:`g = \max(D^-u, -D^+u, 0)`.
 
-The step also returns the statistics of :class:`~siloheap.solvers.kernels.StepStats`
+The step also returns the statistics of :class:`~siloheap.evolution.grid.kernels.StepStats`
 in the same pass: the largest outflow-and-erosion rate
 :math:`\beta\sum_{u_j < u_i} T_{ij}(u_i - u_j)/|C_i| + \max(-e_i, 0)` of the state
 it starts from (v^{n+1} ≥ 0 when Δt times it is ≤ 1), the min, max and sum of
@@ -56,7 +56,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from .kernels import (
+from ..grid.kernels import (
     DU_MAX,
     DU_MIN,
     DU_SUM,
@@ -71,7 +71,7 @@ from .kernels import (
     _min,
     combine_stats,
 )
-from .threads import on_threads
+from ...threads import on_threads
 
 __all__ = [
     "DualArrays",
@@ -130,7 +130,7 @@ def stability_rate(outflow_max, v_max, inv_altitude, laplacian_rate, alpha, beta
       wave v_t ≈ βV Δu, u_t ≈ γα v of flat regions.
 
     On a Courant triangulation A = √2/h and Λ = 4/h² away from the corners: the
-    Cartesian grid's |1/h| and 2 Σ_k 1/h_k² (:func:`siloheap.solvers.kernels.stability_rate`).
+    Cartesian grid's |1/h| and 2 Σ_k 1/h_k² (:func:`siloheap.evolution.grid.kernels.stability_rate`).
 
     Parameters
     ----------
@@ -219,7 +219,7 @@ def numba_step(n_nodes):
 
     Parallel over chunks of nodes for large meshes, serial for small ones. The mesh
     stepper chooses between the two at every step instead
-    (:class:`~siloheap.solvers.threads.ThreadPolicy`); both compute the same numbers bit
+    (:class:`~siloheap.threads.ThreadPolicy`); both compute the same numbers bit
     for bit (the same chunks, reduced in the same order).
     """
     return _step_parallel if worth_threads(n_nodes) else _step_serial
@@ -236,7 +236,7 @@ def step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
 
 
 def step_parallel(threads, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
-    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.solvers.threads.on_threads`)."""
+    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.threads.on_threads`)."""
     on_threads(threads, _step_parallel, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
 
 

@@ -65,8 +65,8 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic, overload
 
-from .options import SLOPES, TRANSPORTS
-from .threads import on_threads
+from ...problem.options import SLOPES, TRANSPORTS
+from ...threads import on_threads
 
 __all__ = [
     "TRANSPORTS",
@@ -165,7 +165,7 @@ def propose_step(t, rate, target, safety, time_tol, dt_min):
 
     Δt = safety / rate, shortened to land on the target when it would reach it within
     ``time_tol``; NaN when it is not above ``dt_min`` (the layers are blowing up). The
-    rule of :class:`siloheap.solvers.control.TimeStepController`, compiled here so that
+    rule of :class:`siloheap.evolution.control.TimeStepController`, compiled here so that
     the loop and a block of steps (:func:`block_serial`) take the same Δt bit for bit.
 
     Returns
@@ -360,7 +360,7 @@ def numba_step(shape):
 
     Parallel over rows for large grids, serial for small ones (1D grids included). The
     grid stepper chooses between the two at every step instead
-    (:mod:`siloheap.solvers.threads`); both compute the same numbers bit for bit.
+    (:mod:`siloheap.threads`); both compute the same numbers bit for bit.
     """
     return _step_parallel if worth_threads(shape) else _step_serial
 
@@ -371,7 +371,7 @@ def step_serial(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats
 
 
 def step_parallel(threads, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans):
-    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.solvers.threads.on_threads`)."""
+    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.threads.on_threads`)."""
     on_threads(threads, _step_parallel, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, spans)
 
 

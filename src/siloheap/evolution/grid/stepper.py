@@ -1,10 +1,4 @@
-"""Steppers: one step of a discretised evolution, with named statistics.
-
-A stepper is the part of the evolution that a discretisation provides: the layers'
-storage, the source as a rate per control volume, one step of the scheme, and the
-stability rate that sets the next Δt. The loop (:mod:`siloheap.solvers.evolution`)
-knows nothing else of the discretisation. :class:`GridStepper` is the masked
-Cartesian grid with the kernels of :mod:`siloheap.solvers.kernels`.
+"""The evolution's step on the masked Cartesian grid: the source per control volume and the stepper.
 
 References
 ----------
@@ -12,15 +6,15 @@ docs/method.md §5.
 """
 
 import math
-from abc import ABC, abstractmethod
 
 import numpy as np
 
-from ..discretisations.grid import Grid
-from ..errors import CaseError
-from .options import SLOPES, TRANSPORTS
+from ...discretisations.grid import Grid
+from ...errors import CaseError
+from ...problem.options import SLOPES, TRANSPORTS
+from ..stepper import Stepper
 
-__all__ = ["Stepper", "GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
+__all__ = ["GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
 
 #: A block of steps (:meth:`GridStepper.block`) takes about this many node updates in
 #: one compiled call: some milliseconds, long against the loop's Python side (22–34 µs
@@ -29,88 +23,6 @@ __all__ = ["Stepper", "GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
 BLOCK_WORK = 2**20
 #: The most steps in a block (a 1D grid of 1000 nodes would take a thousand).
 BLOCK_MAX = 256
-
-
-class Stepper(ABC):
-    """One step of a discretised evolution.
-
-    Attributes
-    ----------
-    shape : tuple
-        Shape of the layer arrays u and v.
-    area : float
-        Measure of the discrete silo (the sum of the control volumes).
-    points : ndarray, shape (n, d)
-        The active nodes, in the order of :meth:`to_nodes`.
-    first_rate : float
-        The rate that sets the first step from the empty silo, which has none.
-    static : bool
-        True when the source does not change with time.
-    """
-
-    shape: tuple
-    area: float
-    points: np.ndarray
-    first_rate: float
-    static: bool
-    #: The most steps :meth:`block` takes in one call; 1: the stepper has no blocks.
-    block_steps: int = 1
-
-    def initial_state(self):
-        """The empty silo: u = v = 0, two arrays of :attr:`shape`."""
-        return np.zeros(self.shape), np.zeros(self.shape)
-
-    @abstractmethod
-    def step(self, u, v, t, dt, u_out, v_out):
-        """Advance (u, v) at time t by dt into (u_out, v_out).
-
-        Returns
-        -------
-        stats : siloheap.solvers.kernels.StepStats
-        mass_rate : float
-            Σ |cell| f at time t: the mass poured per unit time during the step.
-        """
-
-    def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
-        """Up to ``max_steps`` steps of the loop from (u, v) at time t in one call (where :attr:`block_steps` > 1).
-
-        Each step takes the loop's Δt (``controller``'s rule from the stability rate,
-        ``rate`` the state's, NaN before the first step), lands on ``target`` at the
-        latest, and the block ends at the trackers' ``horizon``
-        (:class:`~siloheap.solvers.trackers.Horizon`) or before a step the loop must
-        take itself. The states alternate between (u, v) and (u_next, v_next) (see
-        :func:`siloheap.solvers.kernels.block_serial`).
-
-        Returns
-        -------
-        n : int
-            Accepted steps.
-        steps : dict of ndarray
-            The scalars of each accepted step by the names of
-            :data:`siloheap.solvers.kernels.RECORD`, n entries each.
-        """
-        raise NotImplementedError
-
-    @abstractmethod
-    def stability_rate(self, stats):
-        """The rate whose inverse bounds Δt, from a step's statistics."""
-
-    @abstractmethod
-    def mass(self, u, v):
-        """Σ |cell| (u + v): the mass the scheme conserves."""
-
-    @abstractmethod
-    def to_nodes(self, field):
-        """Values of a layer array at the active nodes, shape (n,)."""
-
-    @property
-    @abstractmethod
-    def n_active(self):
-        """Number of active nodes."""
-
-    def mass_rate(self, t):
-        """Σ |cell| f at time t."""
-        raise NotImplementedError
 
 
 class GridSources:
@@ -154,28 +66,28 @@ class GridStepper(Stepper):
     """The upwind scheme on the masked Cartesian grid of a case (docs/method.md §5).
 
     With the compiled backend each step runs serial or parallel as
-    :class:`~siloheap.solvers.threads.ThreadPolicy` chooses: from the work (grids below
-    :data:`~siloheap.solvers.kernels.PARALLEL_MIN_NODES` nodes and 1D grids run
+    :class:`~siloheap.threads.ThreadPolicy` chooses: from the work (grids below
+    :data:`~siloheap.evolution.grid.kernels.PARALLEL_MIN_NODES` nodes and 1D grids run
     serial), the cores free to this process and the measured time of each; the
     results are the same bit for bit (docs/performance.md).
 
     Parameters
     ----------
     case : siloheap.problem.case.Case
-    options : siloheap.solvers.options.EvolutionOptions
+    options : siloheap.problem.options.EvolutionOptions
         ``options.threads``, where the options have it, fixes the thread count
         (1 = serial; at most ``NUMBA_NUM_THREADS`` and the cores of the CPU
         affinity); None or absent chooses automatically.
 
     Attributes
     ----------
-    policy : siloheap.solvers.threads.ThreadPolicy or None
+    policy : siloheap.threads.ThreadPolicy or None
         The thread policy of the compiled backend (None with the numpy twin).
     """
 
     def __init__(self, case, options):
+        from ...threads import ThreadPolicy
         from . import kernels
-        from .threads import ThreadPolicy
 
         self.grid = g = Grid(case.silo, case.h)
         self.material = mat = case.material

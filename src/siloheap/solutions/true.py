@@ -17,7 +17,7 @@ and then :math:`V = c/(\gamma(\alpha - |\nabla U|))`. J is strictly convex on th
 mean-zero functions with :math:`|\nabla U| < \alpha` and has a barrier there. On P1 the
 discrete J is minimised by a damped Newton method (Hessian per cell
 :math:`I/(\alpha - t) + p p^T/(t(\alpha - t)^2)`, p = ∇U, t = |p|), started from the
-paper's construction (:func:`siloheap.solvers.fem.solve_similarity`), which is already
+paper's construction (:func:`siloheap.solutions.paper.solve_similarity`), which is already
 the minimiser in 1D and close to it for radial data — or, on large meshes, from the
 true solution of a coarser mesh. V is then P0, defined from U cell
 by cell, so the exchange relation holds exactly on every cell and the weak form
@@ -35,8 +35,8 @@ import numpy as np
 
 from ..errors import CaseError
 from ..results import SimilarityResult
-from .fem import AMG_MAX_COARSE, AMG_MAXITER, DIRECT_MAX_NODES, SOLVERS, solve_neumann
-from .threads import with_serial_blas
+from .paper import AMG_MAX_COARSE, AMG_MAXITER, DIRECT_MAX_NODES, SOLVERS, solve_neumann
+from ..threads import with_serial_blas
 
 __all__ = [
     "minimise",
@@ -273,7 +273,7 @@ class _AMGNewtonSolver:
     Smoothed aggregation with the constants as near-null space: on these anisotropic
     Hessians (whose off-diagonal entries need not be negative) it needed 6 CG
     iterations for a relative residual of 1e-2 where the classical (Ruge–Stüben)
-    hierarchy of :func:`siloheap.solvers.fem.solve_neumann` needed 25 (10⁵ nodes,
+    hierarchy of :func:`siloheap.solutions.paper.solve_neumann` needed 25 (10⁵ nodes,
     slopes up to 0.9 α). Later Hessians replace the finest matrix and re-multiply the
     coarse ones through the same prolongators (aggregation and smoothing, the
     expensive part of the setup, are kept; Gauss–Seidel smoothing needs no setup).
@@ -391,7 +391,7 @@ def minimise(space, load, c, material, U0, solver="auto", tol=NEWTON_TOL, max_it
     solver : {"auto", "direct", "amg"}
         Linear solver of the Newton systems: a bordered direct factorisation, or
         AMG-preconditioned CG (inexact Newton); "auto" picks direct up to
-        :data:`siloheap.solvers.fem.DIRECT_MAX_NODES` unknowns and in 1D.
+        :data:`siloheap.solutions.paper.DIRECT_MAX_NODES` unknowns and in 1D.
     tol : float
         Tolerance on δ (default :data:`NEWTON_TOL`).
     max_iterations : int
@@ -838,7 +838,7 @@ def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWT
         Defaults to :func:`siloheap.discretisations.mesh.mesh_silo` of the case.
     start : {"auto", "paper", "coarse"}
         Newton's starting guess. ``paper``: the paper's construction on the same mesh
-        (:func:`siloheap.solvers.fem.solve_similarity`). ``coarse``: the true solution
+        (:func:`siloheap.solutions.paper.solve_similarity`). ``coarse``: the true solution
         on a mesh of size COARSEN·h (h the case's; itself started with ``auto``), interpolated —
         nested iteration, which leaves 2–3 Newton steps on the fine mesh instead of 5–6
         and skips the paper's two fine solves. ``auto``: ``coarse`` above
@@ -864,7 +864,7 @@ def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWT
     docs/true-similarity.md §3–§4.
     """
     from ..discretisations.mesh import mesh_silo
-    from .fem import solve_similarity
+    from .paper import solve_similarity
 
     _check_solver(solver)
     if start not in STARTS:

@@ -80,7 +80,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..discretisations.grid import Grid
-from .threads import with_serial_blas
+from ..threads import with_serial_blas
 
 __all__ = [
     "TIE_RTOL",

@@ -7,17 +7,17 @@ r"""The time evolution of the two-layer model: the main loop.
 
 The loop is made of parts a reader can name:
 
-* a **stepper** (:mod:`siloheap.solvers.stepper`) — one step of the scheme on its
+* a **stepper** (:mod:`siloheap.evolution.stepper`) — one step of the scheme on its
   discretisation, with named statistics;
-* a **time-step controller** (:mod:`siloheap.solvers.control`) — Δt from the
+* a **time-step controller** (:mod:`siloheap.evolution.control`) — Δt from the
   stability rate, rejected steps, landing on snapshot times and t_max;
-* **trackers** (:mod:`siloheap.solvers.trackers`) — stop rules (the similarity
+* **trackers** (:mod:`siloheap.evolution.trackers`) — stop rules (the similarity
   criterion) and observers (snapshots, progress, checkpoints), called after every
   accepted step;
 * the loop's own **stop conditions**: t ≥ ``t_max``, ``max_steps``, a wall-clock
   limit;
 * **blocks** — where every tracker gives a horizon (:meth:`Tracker.horizon
-  <siloheap.solvers.trackers.Tracker.horizon>`) and the stepper has them, the steps up
+  <siloheap.evolution.trackers.Tracker.horizon>`) and the stepper has them, the steps up
   to it are taken in one compiled call with the same rule for Δt: the same states bit
   for bit, without the Python side of each step (docs/performance.md §5);
 * **failure** — a non-finite value, a clearly negative v or a time step that
@@ -40,9 +40,9 @@ import numpy as np
 from ..errors import CaseError, EvolutionError
 from ..results import EvolutionResult
 from .control import TimeStepController
-from .options import SAFETY, EvolutionOptions
+from ..problem.options import SAFETY, EvolutionOptions
 from .state import State
-from .stepper import GridStepper
+from .grid.stepper import GridStepper
 from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "SAFETY", "NEGATIVE_RTOL"]
@@ -73,7 +73,7 @@ def make_stepper(case, options):
             "the mesh evolution has the conservative upwind scheme and its own upwind slope: "
             "use discretisation = \"grid\" for the paper's variants",
         )
-    from .mesh_stepper import MeshStepper
+    from .mesh.stepper import MeshStepper
 
     return MeshStepper(case, backend=options.backend, threads=getattr(options, "threads", None))
 
@@ -150,7 +150,7 @@ class Evolution:
         ----------
         state : State, optional
             Start (or resume) from this state; the empty silo by default.
-        trackers : sequence of siloheap.solvers.trackers.Tracker
+        trackers : sequence of siloheap.evolution.trackers.Tracker
             Observers (and further stop rules), after the default ones
             (:meth:`stop_rules`, the snapshots).
         wall_time : float, optional
@@ -223,7 +223,7 @@ class Evolution:
 
         The state and the buffers are left as the per-step loop leaves them: the last
         state in ``state``, the one before it in :attr:`previous`. Returns the
-        :class:`~siloheap.solvers.trackers.Steps` taken, or None when no block can
+        :class:`~siloheap.evolution.trackers.Steps` taken, or None when no block can
         be taken: the stepper has none, a tracker needs every step, or the next step is
         one the loop must take itself (its failure is then reported by
         :meth:`_advance`).

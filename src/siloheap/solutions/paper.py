@@ -38,7 +38,7 @@ import numpy as np
 from ..discretisations.mesh import Mesh
 from ..errors import CaseError
 from ..results import SimilarityResult
-from .threads import with_serial_blas
+from ..threads import with_serial_blas
 
 #: The P1/P0 spaces are the nodal and cellwise functions of the mesh itself.
 P1Space = Mesh

@@ -3,10 +3,10 @@
 A similarity solution u = U(x) + c t, v = V(x) keeps the heap's shape while it rises
 at the mean pouring intensity c (docs/method.md §2). :func:`similarity` dispatches:
 
-* ``exact`` — the closed forms of :mod:`siloheap.solvers.exact` (1D, radial disks);
+* ``exact`` — the closed forms of :mod:`siloheap.solutions.exact` (1D, radial disks);
 * ``fe`` — the true similarity solution, the minimiser of a convex functional on P1
-  elements (:mod:`siloheap.solvers.newton`, docs/true-similarity.md);
-* ``paper`` — the paper's finite-element construction (:mod:`siloheap.solvers.fem`),
+  elements (:mod:`siloheap.solutions.true`, docs/true-similarity.md);
+* ``paper`` — the paper's finite-element construction (:mod:`siloheap.solutions.paper`),
   exact in 1D and for radial data, and the Newton method's warm start.
 """
 
@@ -40,11 +40,11 @@ def similarity(case, method="fe", **options):
 
         return exact_similarity(case)
     if method == "fe":
-        from .newton import solve_true_similarity
+        from .true import solve_true_similarity
 
         return solve_true_similarity(case, **options)
     if method == "paper":
-        from .fem import solve_similarity
+        from .paper import solve_similarity
 
         return solve_similarity(case, **options)
     raise CaseError("method", f"must be one of {', '.join(METHODS)} (got {method!r})")

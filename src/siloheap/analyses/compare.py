@@ -105,8 +105,8 @@ def compare_runs(case, evolution=None, solver="auto"):
         construction against the true solution on the same nodes: ``u_paper_err``,
         ``v_paper_err``, with the exchange residuals (max, relative to c) of both.
     """
-    from ..solvers.evolution import evolve
-    from ..solvers.similarity import similarity
+    from ..evolution.loop import evolve
+    from ..solutions.solve import similarity
 
     clock = time.perf_counter()
     fe = similarity(case, "fe", solver=solver)
@@ -167,7 +167,7 @@ def compare(case, evolution=None, solver="auto"):
         The errors of :func:`compare_runs`, and where an exact solution exists
         ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
     """
-    from ..solvers.exact import exact_at
+    from ..solutions.exact import exact_at
 
     fe, fd, out = compare_runs(case, evolution, solver)
     try:
@@ -210,7 +210,7 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
     from ..problem.case import Case
     from ..problem.domains import Interval
     from ..problem.sources import Box
-    from ..solvers.options import EvolutionOptions
+    from ..problem.options import EvolutionOptions
 
     tol = TABLE1_TOL if tol is None else tol
     rows = []

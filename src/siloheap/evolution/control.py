@@ -1,11 +1,11 @@
 """The time-step controller of the evolution: Δt from the stability rate, landing on targets.
 
 Δt = ``safety`` / rate, where rate is the stability rate the previous step measured
-(:meth:`siloheap.solvers.stepper.Stepper.stability_rate`). A step whose own rate
+(:meth:`siloheap.evolution.stepper.Stepper.stability_rate`). A step whose own rate
 shows Δt · rate > 1 is rejected, and repeated with the smaller Δt. A step that would
 pass a target time (a snapshot, t_max) is shortened to land on it exactly. A Δt
 below ``DT_MIN_RTOL`` of the time scale means the layers are blowing up. The rule
-itself is compiled (:func:`siloheap.solvers.kernels.propose_step`), so that a block
+itself is compiled (:func:`siloheap.evolution.grid.kernels.propose_step`), so that a block
 of steps taken inside the grid's compiled code follows it bit for bit.
 
 References
@@ -35,7 +35,7 @@ class TimeStepController:
     """
 
     def __init__(self, safety, targets, scale):
-        from .kernels import propose_step  # numba is loaded by the first run, not by the import
+        from .grid.kernels import propose_step  # numba is loaded by the first run, not by the import
 
         self._propose = propose_step
         self.safety = safety

@@ -9,7 +9,7 @@ by vertex-centred finite volumes on the triangulation the finite elements use
 (:func:`siloheap.discretisations.mesh.mesh_silo`): the median-dual control volumes of
 :class:`~siloheap.discretisations.dual.DualMesh`, upwind two-point fluxes with the P1
 transmissibility, a monotone upwind slope over the nodes' sectors, the pointwise
-implicit exchange of the Cartesian step (:mod:`siloheap.solvers.mesh_kernels`). A
+implicit exchange of the Cartesian step (:mod:`siloheap.evolution.mesh.kernels`). A
 curved wall is the inscribed polygon Ω_h, and the control volumes of the wall nodes
 end on it.
 
@@ -28,13 +28,13 @@ Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
 
 import numpy as np
 
-from ..discretisations.dual import DualMesh
-from ..errors import CaseError
-from ..problem.material import Material
-from ..problem.sources import Ball, Function, Source
-from . import mesh_kernels
-from .mesh_kernels import StepStats
-from .stepper import Stepper
+from ...discretisations.dual import DualMesh
+from ...errors import CaseError
+from ...problem.material import Material
+from ...problem.sources import Ball, Function, Source
+from . import kernels as mesh_kernels
+from .kernels import StepStats
+from ..stepper import Stepper
 
 __all__ = ["MeshStepper", "MeshSources", "StepStats", "BACKENDS"]
 
@@ -54,7 +54,7 @@ def _reach(mesh, term):
     """The sub-mesh of the triangles a time-dependent term can ever touch."""
     if not isinstance(term, Ball):
         return mesh
-    from ..discretisations.mesh import Mesh
+    from ...discretisations.mesh import Mesh
 
     path = term.path[:, 1:]
     lower, upper = path.min(axis=0) - term.radius, path.max(axis=0) + term.radius
@@ -109,7 +109,7 @@ class MeshStepper(Stepper):
         u^{n+1}_i = u^n_i + \Delta t\, e_i\, v^{n+1}_i,
 
     with :math:`G_i = \beta \sum_j T_{ij} v_{up}(u_j - u_i)/|C_i|` and
-    :math:`e_i = \gamma(\alpha - |Du|_i)` (:mod:`siloheap.solvers.mesh_kernels`).
+    :math:`e_i = \gamma(\alpha - |Du|_i)` (:mod:`siloheap.evolution.mesh.kernels`).
 
     Parameters
     ----------
@@ -128,7 +128,7 @@ class MeshStepper(Stepper):
     threads : int, optional
         The compiled kernel's thread count (1 = serial; at most ``NUMBA_NUM_THREADS`` and
         the cores of the CPU affinity); None chooses at every step, as on the grid
-        (:class:`~siloheap.solvers.threads.ThreadPolicy`, docs/performance.md §1).
+        (:class:`~siloheap.threads.ThreadPolicy`, docs/performance.md §1).
     negative : {"raise", "clip"}
         What to do with non-Delaunay edges (see :class:`~siloheap.discretisations.dual.DualMesh`).
 
@@ -148,10 +148,10 @@ class MeshStepper(Stepper):
         αβ A, A the mesh's largest inverse altitude (αβ√2/h on a Courant
         triangulation, the grid's αβ√d/h).
     inv_altitude, laplacian_rate : float
-        A and Λ of :func:`siloheap.solvers.mesh_kernels.stability_rate`.
+        A and Λ of :func:`siloheap.evolution.mesh.kernels.stability_rate`.
     static : bool
         True when the source does not change with time.
-    policy : siloheap.solvers.threads.ThreadPolicy or None
+    policy : siloheap.threads.ThreadPolicy or None
         The thread policy of the compiled kernel (None with the numpy twin).
 
     References
@@ -181,7 +181,7 @@ class MeshStepper(Stepper):
         if mesh is None:
             if h is None:
                 raise CaseError("grid.h", "missing: give the mesh size h or a mesh")
-            from ..discretisations.mesh import mesh_silo
+            from ...discretisations.mesh import mesh_silo
 
             mesh = mesh_silo(silo, h)
         self.silo, self.h, self.source = silo, h, source
@@ -196,7 +196,7 @@ class MeshStepper(Stepper):
         self.kernel = mesh_kernels.numba_step(n) if backend == "numba" else mesh_kernels.step_numpy
         self.policy = None
         if backend == "numba":
-            from .threads import ThreadPolicy
+            from ...threads import ThreadPolicy
 
             self.policy = ThreadPolicy(mesh_kernels.worth_threads(n), threads)
         self._args = None

@@ -8,7 +8,7 @@ eigenvalues σ + iω of L_m are the growth rates and frequencies of the continuu
 no grid, mesh or staircase in them (docs/stability.md §6).
 
 With s = |U'|, V, e₀ = γ(α − s) = c/V and ϖ = sign U' of the exact solution
-(:mod:`siloheap.solvers.exact`), ρ = 1 in 1D and ρ = r on the disk, |∇u| ≈ s + ϖ δu_x
+(:mod:`siloheap.solutions.exact`), ρ = 1 in 1D and ρ = r on the disk, |∇u| ≈ s + ϖ δu_x
 to first order, and
 
 .. math::
@@ -44,8 +44,8 @@ import scipy.sparse.linalg as spla
 
 from ..errors import CaseError, EvolutionError
 from ..problem.domains import Disk, Interval
-from .exact import flux_1d
-from .threads import with_serial_blas
+from ..solutions.exact import flux_1d
+from ..threads import with_serial_blas
 
 __all__ = ["ModeRow", "ContinuumStability", "operator", "continuum_stability", "DEFAULT_CELLS", "DEFAULT_ORDERS"]
 

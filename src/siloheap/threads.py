@@ -157,7 +157,7 @@ def check_threads(threads):
     ------
     siloheap.errors.CaseError
     """
-    from ..errors import CaseError
+    from .errors import CaseError
 
     if threads is None:
         return None

@@ -1,0 +1,101 @@
+"""Steppers: one step of a discretised evolution, with named statistics.
+
+A stepper is the part of the evolution that a discretisation provides: the layers'
+storage, the source as a rate per control volume, one step of the scheme, and the
+stability rate that sets the next Δt. The loop (:mod:`siloheap.evolution.loop`)
+knows nothing else of the discretisation. The grid's stepper is
+:class:`siloheap.evolution.grid.stepper.GridStepper`, the triangulation's
+:class:`siloheap.evolution.mesh.stepper.MeshStepper`.
+
+References
+----------
+docs/method.md §5.
+"""
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+__all__ = ["Stepper"]
+
+
+class Stepper(ABC):
+    """One step of a discretised evolution.
+
+    Attributes
+    ----------
+    shape : tuple
+        Shape of the layer arrays u and v.
+    area : float
+        Measure of the discrete silo (the sum of the control volumes).
+    points : ndarray, shape (n, d)
+        The active nodes, in the order of :meth:`to_nodes`.
+    first_rate : float
+        The rate that sets the first step from the empty silo, which has none.
+    static : bool
+        True when the source does not change with time.
+    """
+
+    shape: tuple
+    area: float
+    points: np.ndarray
+    first_rate: float
+    static: bool
+    #: The most steps :meth:`block` takes in one call; 1: the stepper has no blocks.
+    block_steps: int = 1
+
+    def initial_state(self):
+        """The empty silo: u = v = 0, two arrays of :attr:`shape`."""
+        return np.zeros(self.shape), np.zeros(self.shape)
+
+    @abstractmethod
+    def step(self, u, v, t, dt, u_out, v_out):
+        """Advance (u, v) at time t by dt into (u_out, v_out).
+
+        Returns
+        -------
+        stats : siloheap.evolution.grid.kernels.StepStats
+        mass_rate : float
+            Σ |cell| f at time t: the mass poured per unit time during the step.
+        """
+
+    def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
+        """Up to ``max_steps`` steps of the loop from (u, v) at time t in one call (where :attr:`block_steps` > 1).
+
+        Each step takes the loop's Δt (``controller``'s rule from the stability rate,
+        ``rate`` the state's, NaN before the first step), lands on ``target`` at the
+        latest, and the block ends at the trackers' ``horizon``
+        (:class:`~siloheap.evolution.trackers.Horizon`) or before a step the loop must
+        take itself. The states alternate between (u, v) and (u_next, v_next) (see
+        :func:`siloheap.evolution.grid.kernels.block_serial`).
+
+        Returns
+        -------
+        n : int
+            Accepted steps.
+        steps : dict of ndarray
+            The scalars of each accepted step by the names of
+            :data:`siloheap.evolution.grid.kernels.RECORD`, n entries each.
+        """
+        raise NotImplementedError
+
+    @abstractmethod
+    def stability_rate(self, stats):
+        """The rate whose inverse bounds Δt, from a step's statistics."""
+
+    @abstractmethod
+    def mass(self, u, v):
+        """Σ |cell| (u + v): the mass the scheme conserves."""
+
+    @abstractmethod
+    def to_nodes(self, field):
+        """Values of a layer array at the active nodes, shape (n,)."""
+
+    @property
+    @abstractmethod
+    def n_active(self):
+        """Number of active nodes."""
+
+    def mass_rate(self, t):
+        """Σ |cell| f at time t."""
+        raise NotImplementedError
