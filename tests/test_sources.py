@@ -117,3 +117,42 @@ def test_moving_ball_path():
     backwards = sh.Ball(None, 0.1, 1.0, path=[[1.0, 0.5, 0.5], [0.0, 0.6, 0.5]])
     with pytest.raises(sh.CaseError, match="increase strictly"):
         backwards.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
+
+
+def test_scaled_terms_pour_factor_times_the_mass():
+    """term.scaled(k) pours k times the mass in every control volume (f ↦ k f is linear): exact to round-off."""
+    silo = sh.Rectangle((2.0, 1.0))
+    grid = Grid(silo, 0.05)
+    terms = [
+        sh.Ball([0.63, 0.41], 0.177, 2.0),
+        sh.Box([1.21, 0.3], [1.77, 0.62], 0.5),
+        sh.Point([1.5, 0.5], 0.3),
+        sh.Uniform(0.1),
+        sh.Function(lambda p: 1.0 + p[:, 0] * p[:, 1]),
+        sh.Function(lambda p, t: 1.0 + t * p[:, 0], time_dependent=True),
+    ]
+    for term in terms:
+        base = _validated([term], silo).cell_masses(grid.bounds, t=0.5)
+        scaled = term.scaled(2.5)
+        assert type(scaled) is type(term) and scaled.time_dependent == term.time_dependent
+        np.testing.assert_allclose(
+            _validated([scaled], silo).cell_masses(grid.bounds, t=0.5), 2.5 * base, rtol=1e-14, atol=0
+        )
+
+
+def test_frozen_terms_are_the_term_at_that_time():
+    """frozen(t) is time-independent and pours, at every time, what the term pours at t (exactly)."""
+    silo = sh.Rectangle((1.0, 1.0))
+    grid = Grid(silo, 0.05)
+    ball = sh.Ball(None, 0.1, 1.0, path=[[0.0, 0.3, 0.5], [5.0, 0.5, 0.5]])
+    func = sh.Function(lambda p, t: 1.0 + t * p[:, 0], time_dependent=True)
+    for term in (ball, func):
+        term.validate(silo, "source[0]")
+        frozen = term.frozen(2.0)
+        assert term.time_dependent and not frozen.time_dependent
+        np.testing.assert_array_equal(
+            sh.Source([frozen]).cell_masses(grid.bounds, t=7.0), sh.Source([term]).cell_masses(grid.bounds, t=2.0)
+        )
+    np.testing.assert_array_equal(ball.frozen(9.0).center, [0.5, 0.5])
+    box = sh.Box([0.2, 0.2], [0.4, 0.4], 1.0)
+    assert box.frozen(3.0) is box

@@ -15,6 +15,7 @@ References
 docs/method.md §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f).
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -136,6 +137,14 @@ class _Term(schema.Table, family="source", selector="kind"):
         """P1 load vector ∫ f φ_i, shape (n_nodes,), on a :class:`~siloheap.discretisations.mesh.Mesh`."""
         raise NotImplementedError
 
+    def scaled(self, factor):
+        """A copy of the term with f replaced by factor · f (its intensity, mass or function)."""
+        return dataclasses.replace(self, intensity=factor * self.intensity)
+
+    def frozen(self, t):
+        """A time-independent copy of the term: f(·, t) held fixed. A static term returns itself."""
+        return self
+
 
 @dataclass
 class Box(_Term, kind="box"):
@@ -231,6 +240,12 @@ class Ball(_Term, kind="ball"):
             return self.center
         return np.array([np.interp(t, self.path[:, 0], self.path[:, 1 + k]) for k in range(self.path.shape[1] - 1)])
 
+    def frozen(self, t):
+        """The ball fixed at its centre at time t (itself when it does not move)."""
+        if self.path is None:
+            return self
+        return Ball(center=np.asarray(self.center_at(t), dtype=float), radius=self.radius, intensity=self.intensity)
+
     def breakpoints(self):
         return np.array([self.center[0] - self.radius, self.center[0] + self.radius])
 
@@ -314,6 +329,9 @@ class Point(_Term, kind="point"):
         cell, lam = mesh.locate(self.at[None, :], outside="nearest")
         return np.bincount(mesh.cells[cell[0]], self.mass * lam[0], minlength=len(mesh.points))
 
+    def scaled(self, factor):
+        return dataclasses.replace(self, mass=factor * self.mass)
+
 
 @dataclass
 class Uniform(_Term, kind="uniform"):
@@ -377,6 +395,19 @@ class Function(_Term):
 
     def breakpoints(self):
         return self.points_1d
+
+    def scaled(self, factor):
+        func = self.func
+        if self.time_dependent:
+            return dataclasses.replace(self, func=lambda x, t: factor * np.asarray(func(x, t)))
+        return dataclasses.replace(self, func=lambda x: factor * np.asarray(func(x)))
+
+    def frozen(self, t):
+        """f(·, t) as a function of x alone (itself when f does not depend on t)."""
+        if not self.time_dependent:
+            return self
+        func = self.func
+        return Function(func=lambda x: func(x, t), points_1d=self.points_1d, dim=self.dim)
 
     def cumulative(self, x):
         """F(x) = ∫_0^x f, adaptively: a jump needs no declared breakpoint.
