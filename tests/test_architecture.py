@@ -186,3 +186,102 @@ def test_resume_is_refused_for_another_case_and_accepted_to_go_further(tmp_path)
         sh.Evolution(other).resume(path)
     with pytest.raises(sh.CaseError, match=r"^resume: .*other numerical options: evolution\.safety differ"):
         sh.Evolution(case, case.evolution.replace(safety=0.3)).resume(path)
+
+
+# ---------------------------------------------------------------------------------------
+# Layers: each module imports only from its own layer or lower ones, and no import cycles
+# ---------------------------------------------------------------------------------------
+
+PACKAGE = Path(sh.__file__).resolve().parent
+
+#: The layers, lowest first (docs/architecture.md). A top-level module not named here is
+#: base-layer plumbing only if listed in BASE.
+BASE = ("version", "errors", "schema", "threads", "results", "outputs", "eigen")
+LAYERS = ("base", "problem", "discretisations", "solutions", "evolution", "stability", "analyses", "interfaces")
+
+
+def _module_name(path):
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _layer(module):
+    parts = module.split(".")
+    if len(parts) == 1:
+        return len(LAYERS)  # the package's __init__: the public API, above everything
+    if parts[1] in BASE:
+        return 0
+    assert parts[1] in LAYERS, f"{module} is in no layer of docs/architecture.md"
+    return LAYERS.index(parts[1])
+
+
+def _imports(path):
+    """Every siloheap module a file imports, at module level or inside functions."""
+    import ast
+
+    module = _module_name(path)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.split(".")[0] == "siloheap")
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            elif node.module and node.module.split(".")[0] == "siloheap":
+                target = node.module
+            else:
+                continue
+            for alias in node.names:  # `from . import kernels` imports a module
+                candidate = f"{target}.{alias.name}"
+                found.add(candidate if _exists(candidate) else target)
+    return found - {module}
+
+
+def _exists(module):
+    relative = Path(*module.split(".")[1:])
+    return (PACKAGE / relative).with_suffix(".py").exists() or (PACKAGE / relative / "__init__.py").exists()
+
+
+def _graph():
+    return {_module_name(p): _imports(p) for p in PACKAGE.rglob("*.py")}
+
+
+def test_no_module_imports_from_a_higher_layer():
+    """Lazy imports inside functions count too: a lower layer never reaches up."""
+    upward = [
+        f"{module} ({LAYERS[min(_layer(module), len(LAYERS) - 1)]}) imports {target}"
+        for module, targets in _graph().items()
+        for target in targets
+        if _layer(target) > _layer(module)
+    ]
+    assert upward == []
+
+
+def test_the_imports_have_no_cycle():
+    """Depth-first search over every import (lazy ones included) finds no cycle."""
+    graph = _graph()
+    state, cycles = {}, []
+
+    def visit(node, trail):
+        state[node] = "open"
+        for target in sorted(graph.get(node, ())):
+            if target == "siloheap" or target not in graph:
+                continue
+            if state.get(target) == "open":
+                cycles.append(trail[trail.index(target):] + [target])
+            elif target not in state:
+                visit(target, trail + [target])
+        state[node] = "done"
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    assert cycles == []
+
+
+def test_no_module_is_longer_than_700_lines():
+    """One concern per module: none of the package's modules exceeds 700 lines."""
+    long = {_module_name(p): n for p in PACKAGE.rglob("*.py") if (n := len(p.read_text().splitlines())) > 700}
+    assert long == {}

@@ -69,7 +69,7 @@ def test_compare_and_table1_json(write_case, capsys):
     code, text, _ = _run(capsys, "compare", write_case(TABLE_CASE), "--json")
     assert code == 0
     result = json.loads(text)
-    for key in ("u_err", "v_err", "t_stop", "steps", "U_fe", "U_fd", "V_fe", "V_fd"):
+    for key in ("U_fd_vs_fe", "V_fd_vs_fe", "t_stop", "steps", "U_fe", "U_fd", "V_fe", "V_fd"):
         assert key in result
     assert result["V_fe"] < 1e-14  # P0 at the midpoints is exact in 1D
     code, text, _ = _run(capsys, "table1", "--json", "--h", "0.025,0.0125")
@@ -187,9 +187,9 @@ def test_compare_2d_json(write_case, capsys):
     code, text, _ = _run(capsys, "compare", write_case(square), "--json")
     assert code == 0
     result = json.loads(text)
-    assert {"u_err", "v_err", "t_stop", "steps"} <= set(result)
+    assert {"U_fd_vs_fe", "V_fd_vs_fe", "t_stop", "steps"} <= set(result)
     assert result["compared_nodes"] == 21 * 21  # the FE and FD share all nodes
-    assert result["u_err"] < 1e-2 and result["v_err"] < 5e-2  # measured 8.4e-3 and 3.5e-2 at N = 21
+    assert result["U_fd_vs_fe"] < 1e-2 and result["V_fd_vs_fe"] < 5e-2  # measured 8.4e-3 and 3.5e-2 at N = 21
     assert "U_fe" not in result  # no exact solution on a square
 
 

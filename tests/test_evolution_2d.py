@@ -22,9 +22,9 @@ def test_fd_against_fe_on_the_square_is_first_order():
     for h in hs:
         case = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=h)
         fe, fd, errors = compare_runs(case)
-        assert fd.converged and errors["compared_nodes"] == Grid(case.silo, case.h).n_active
-        u_err.append(errors["u_err"])
-        v_err.append(errors["v_err"])
+        assert fd.converged and errors.compared_nodes == Grid(case.silo, case.h).n_active
+        u_err.append(errors.U_fd_vs_fe)
+        v_err.append(errors.V_fd_vs_fe)
     _, order_u = observed_orders(hs, u_err)
     _, order_v = observed_orders(hs, v_err)
     assert order_u == pytest.approx(1.0, abs=0.2)

@@ -5,8 +5,7 @@ and finite elements) and the time evolution (an explicit upwind finite-differenc
 scheme), compared with each other. See ``siloheap.case`` for case files.
 """
 
-__version__ = "0.1.0"
-
+from .version import __version__
 from .errors import CaseError, EvolutionError
 from .problem.case import Case, load_case
 from .problem.domains import Annulus, Disk, Ellipse, Interval, LShape, Polygon, Rectangle

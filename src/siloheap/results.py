@@ -193,8 +193,8 @@ class EvolutionResult(_Result):
     v_residual : float
         max |v^{n+1} − v^n| / (Δt c) at the last step where the growth was uniform (inf
         if it never was): how far the rolling layer is from stationary.
-    growth : float
-        Growth rate of the standing layer, Σ |cell| δu / (Δt |Ω_h|), at the last step:
+    rise_rate : float
+        Rate of rise of the standing layer, Σ |cell| δu / (Δt |Ω_h|), at the last step:
         it tends to c as the rolling layer settles.
     c : float
         Mean pouring intensity on the discrete silo at the last step.
@@ -221,7 +221,7 @@ class EvolutionResult(_Result):
     converged: bool
     spread: float
     v_residual: float
-    growth: float
+    rise_rate: float
     c: float
     grid_shape: np.ndarray | None = None
     grid_index: np.ndarray | None = None

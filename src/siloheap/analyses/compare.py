@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from ..errors import CaseError
+from ..outputs import Comparison, Residuals, Table1Row
 
 __all__ = ["compare", "compare_runs", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
 
@@ -96,14 +97,15 @@ def compare_runs(case, evolution=None, solver="auto"):
     -------
     fe : SimilarityResult
     fd : EvolutionResult
-    errors : dict
-        ``u_err`` = ‖u^e − u^d‖∞ and ``v_err`` = ‖v^e − v^d‖∞ at the evolution's nodes
-        (the two methods share their nodes on grid-aligned silos and on the
+    errors : siloheap.outputs.Comparison
+        ``U_fd_vs_fe`` = ‖u^d − U_fe‖∞ and ``V_fd_vs_fe`` = ‖v^d − V_fe‖∞ at the evolution's
+        nodes (the two methods share their nodes on grid-aligned silos and on the
         triangulation of a curved silo; a masked grid's nodes get the finite elements
         interpolated, and nodes outside Ω_h are left out), with ``t_stop``, ``steps``,
-        ``converged``, ``stop``, ``c``, ``growth``, ``mass_error``; and the paper's
-        construction against the true solution on the same nodes: ``u_paper_err``,
-        ``v_paper_err``, with the exchange residuals (max, relative to c) of both.
+        ``converged``, ``stop``, ``c_fe``, ``c_fd``, ``rise_rate``, ``mass_error``; and the
+        paper's construction against the true solution on the same nodes:
+        ``U_paper_vs_fe``, ``V_paper_vs_fe``, with the exchange residuals (max, relative
+        to c) of both (docs/outputs.md).
     """
     from ..evolution.loop import evolve
     from ..solutions.solve import similarity
@@ -121,36 +123,34 @@ def compare_runs(case, evolution=None, solver="auto"):
     U_paper_nodes = U_paper_nodes - U_paper_nodes[inside].min()
     U_fe_nodes = U_fe_nodes - U_fe_nodes[inside].min()
     profile = fd.u - fd.u[inside].min()
-    errors = {
-        "u_err": float(np.abs(U_fe_nodes - profile)[inside].max()),
-        "v_err": float(np.abs(V_fe_nodes - fd.v)[inside].max()),
-        "u_paper_err": float(np.abs(U_paper_nodes - U_fe_nodes)[inside].max()),
-        "v_paper_err": float(np.abs(V_paper_nodes - V_fe_nodes)[inside].max()),
-        "exchange_residual_fe": _residual_max(fe),
-        "exchange_residual_paper": _residual_max(fe, paper),
-        "compared_nodes": int(inside.sum()),
-        "stop": fd.meta.get("stop"),
-        "t_stop": fd.t,
-        "steps": fd.steps,
-        "converged": fd.converged,
-        "c": fe.c,
-        "c_fd": fd.c,
-        "growth": fd.growth,
-        "mass_error": (fd.mass - fd.poured) / fd.poured,
-        "time_fe": t_fe,
-        "time_fd": t_fd,
-        "comparison": "fe vs fd: U and nodal V at the grid nodes; against the exact solution: " + V_COMPARISON,
-    }
+    errors = Comparison(
+        U_fd_vs_fe=float(np.abs(U_fe_nodes - profile)[inside].max()),
+        V_fd_vs_fe=float(np.abs(V_fe_nodes - fd.v)[inside].max()),
+        U_paper_vs_fe=float(np.abs(U_paper_nodes - U_fe_nodes)[inside].max()),
+        V_paper_vs_fe=float(np.abs(V_paper_nodes - V_fe_nodes)[inside].max()),
+        exchange_residual_fe=_residual_max(fe, "exchange"),
+        exchange_residual_paper=_residual_max(fe, "paper_exchange"),
+        compared_nodes=int(inside.sum()),
+        stop=fd.meta.get("stop"),
+        t_stop=fd.t,
+        steps=fd.steps,
+        converged=fd.converged,
+        c_fe=fe.c,
+        c_fd=fd.c,
+        rise_rate=fd.rise_rate,
+        mass_error=(fd.mass - fd.poured) / fd.poured,
+        seconds_fe=t_fe,
+        seconds_fd=t_fd,
+        comparison="fe vs fd: U and nodal V at the evolution's nodes",
+    )
     return fe, fd, errors
 
 
-def _residual_max(fe, pair=None):
-    """max |γ(α − |∇U|)V − c|/c per cell of a finite-element pair (the true one's by default)."""
-    pair = fe if pair is None else pair
-    res = fe.meta.get("residuals", {})
-    if pair is fe:
-        return float(res["exchange"]["max"]) if "exchange" in res else None
-    return float(res["start_exchange"]["max"]) if "start_exchange" in res else None
+def _residual_max(fe, name):
+    """max |γ(α − |∇U|)V − c|/c over the cells of the pair the true solution records as ``name``."""
+    residuals = Residuals.from_meta(fe.meta)
+    record = None if residuals is None else getattr(residuals, name)
+    return None if record is None else float(record["max"])
 
 
 def compare(case, evolution=None, solver="auto"):
@@ -164,8 +164,9 @@ def compare(case, evolution=None, solver="auto"):
     Returns
     -------
     dict
-        The errors of :func:`compare_runs`, and where an exact solution exists
-        ``U_fe``, ``V_fe``, ``U_fd``, ``V_fd`` (errors against it).
+        The keys of :class:`siloheap.outputs.Comparison`: the errors of
+        :func:`compare_runs`, and where an exact solution exists ``U_fe``, ``V_fe``,
+        ``U_fd``, ``V_fd`` (errors against it).
     """
     from ..solutions.exact import exact_at
 
@@ -173,19 +174,16 @@ def compare(case, evolution=None, solver="auto"):
     try:
         U_fe_ex, _, _ = exact_at(case, fe.points)
     except CaseError:
-        return out
+        return out.to_dict()
     U_ex, V_ex, _ = exact_at(case, fd.points)
     _, mid_V, _ = exact_at(case, fe.points[fe.cells].mean(axis=1))
     finite = np.isfinite(V_ex)
-    out.update(
-        {
-            "U_fe": float(np.abs(U_fe_ex - fe.U).max()),
-            "V_fe": float(np.nanmax(np.abs(mid_V - fe.V_cells))),
-            "U_fd": float(np.abs(U_ex - fd.profile).max()),
-            "V_fd": float(np.abs(V_ex - fd.v)[finite].max()),
-        }
-    )
-    return out
+    out.U_fe = float(np.abs(U_fe_ex - fe.U).max())
+    out.V_fe = float(np.nanmax(np.abs(mid_V - fe.V_cells)))
+    out.U_fd = float(np.abs(U_ex - fd.profile).max())
+    out.V_fd = float(np.abs(V_ex - fd.v)[finite].max())
+    out.comparison += "; against the exact solution: " + V_COMPARISON
+    return out.to_dict()
 
 
 def table1(hs=TABLE1_H, tol=None, backend="numba"):
@@ -220,17 +218,17 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
         case = Case(silo=Interval(1.0), source=[Box([0.45], [0.55], 0.1)], h=h, evolution=options)
         result = compare(case)
         rows.append(
-            {
-                "h": h,
-                "U_fe": result["U_fe"],
-                "U_fd": result["U_fd"],
-                "V_fe": result["V_fe"],
-                "V_fd": result["V_fd"],
-                "t_stop": result["t_stop"],
-                "steps": result["steps"],
-                "converged": result["converged"],
-                "seconds": time.perf_counter() - clock,
-            }
+            Table1Row(
+                h=h,
+                U_fe=result["U_fe"],
+                U_fd=result["U_fd"],
+                V_fe=result["V_fe"],
+                V_fd=result["V_fd"],
+                t_stop=result["t_stop"],
+                steps=result["steps"],
+                converged=result["converged"],
+                seconds=time.perf_counter() - clock,
+            ).to_dict()
         )
     orders = {}
     for key in ("U_fe", "U_fd", "V_fe", "V_fd"):

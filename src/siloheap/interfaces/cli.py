@@ -13,8 +13,9 @@ import math
 import sys
 from pathlib import Path
 
-from .. import __version__
+from ..version import __version__
 from ..errors import CaseError, EvolutionError
+from ..outputs import CheckSummary, EvolutionSummary, Output, SimilaritySummary
 
 __all__ = ["main"]
 
@@ -225,6 +226,8 @@ def _check_outputs(args, out_suffixes):
 
 
 def _print(summary, as_json, title):
+    if isinstance(summary, Output):
+        summary = summary.to_dict()
     if as_json:
         print(json.dumps(summary, indent=2, default=_json_default))
         return
@@ -251,16 +254,16 @@ def cmd_check(args):
 
     case = load_case(args.case)
     g = Grid(case.silo, case.h)
-    summary = {
-        "silo": case.silo.kind,
-        "dim": case.dim,
-        "area": case.silo.area,
-        "terms": len(case.source),
-        "h": case.h,
-        "grid": list(g.shape[::-1][: case.dim]),
-        "active_nodes": g.n_active,
-        "grid_area": g.area,
-    }
+    summary = CheckSummary(
+        silo=case.silo.kind,
+        dim=case.dim,
+        area=case.silo.area,
+        terms=len(case.source),
+        h=case.h,
+        grid=list(g.shape[::-1][: case.dim]),
+        active_nodes=g.n_active,
+        grid_area=g.area,
+    )
     _print(summary, args.json, f"{args.case}: valid")
 
 
@@ -285,22 +288,20 @@ def cmd_similarity(args):
 
         plot_result(result, args.plot)
     finite_V = result.V[[math.isfinite(x) for x in result.V]]
-    summary = {
-        "method": args.method,
-        "c": result.c,
-        "nodes": len(result.points),
-        "U_max": float(result.U.max()),
-        "V_min": float(finite_V.min()),
-        "V_max": float(finite_V.max()),
-    }
+    summary = SimilaritySummary(
+        method=args.method,
+        c=result.c,
+        nodes=len(result.points),
+        U_max=float(result.U.max()),
+        V_min=float(finite_V.min()),
+        V_max=float(finite_V.max()),
+        out=args.out,
+    )
     if args.method != "exact":
-        summary["cells"] = len(result.cells)
-        summary["seconds"] = sum(result.meta["timings"].values())
+        summary.cells = len(result.cells)
+        summary.seconds = sum(result.meta["timings"].values())
     for key in ("newton_iterations", "newton_decrement", "exchange_residual_max", "exchange_residual_l1"):
-        if key in result.meta:
-            summary[key] = result.meta[key]
-    if args.out:
-        summary["out"] = args.out
+        setattr(summary, key, result.meta.get(key))
     _print(summary, args.json, f"similarity solution ({args.method}) of {args.case}")
 
 
@@ -345,25 +346,24 @@ def cmd_evolve(args):
         from .plotting import plot_result
 
         plot_result(result, args.plot)
-    summary = {
-        "t": result.t,
-        "steps": result.steps,
-        "stop": result.meta["stop"],
-        "converged": result.converged,
-        "spread": _finite(result.spread),
-        "growth": result.growth,
-        "c": result.c,
-        "mass": result.mass,
-        "poured": result.poured,
-        "mass_error": (result.mass - result.poured) / result.poured if result.poured else 0.0,
-        "nodes": len(result.points),
-    }
-    if args.out:
-        summary["out"] = args.out
-    instability = result.meta.get("instability")
-    if instability:
-        summary["unstable_growth"] = instability["growth"]
-        summary["unstable_period"] = instability["period"]
+    instability = result.meta.get("instability") or {}
+    summary = EvolutionSummary(
+        t=result.t,
+        steps=result.steps,
+        stop=result.meta["stop"],
+        converged=result.converged,
+        spread=_finite(result.spread),
+        rise_rate=result.rise_rate,
+        c=result.c,
+        mass=result.mass,
+        poured=result.poured,
+        mass_error=(result.mass - result.poured) / result.poured if result.poured else 0.0,
+        nodes=len(result.points),
+        discretisation=result.meta["discretisation"],
+        out=args.out,
+        instability_rate=instability.get("growth"),
+        instability_period=instability.get("period"),
+    )
     _print(summary, args.json, f"evolution of {args.case}")
     if result.meta["stop"] == "unstable":
         period = instability["period"]

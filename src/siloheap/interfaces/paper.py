@@ -207,8 +207,8 @@ def _similarity_vs_evolution(out, name, source, title, quick):
         [fe, fd],
         Path(out) / name,
         ["similarity (FE)", "asymptotic profile (FD)"],
-        title=f"{title}; N = {round(1 / case.h) + 1}: ‖u^e − u^d‖∞ = {errors['u_err']:.2e}, "
-        f"‖v^e − v^d‖∞ = {errors['v_err']:.2e} (FD stopped at t = {fd.t:.1f})",
+        title=f"{title}; N = {round(1 / case.h) + 1}: ‖u^e − u^d‖∞ = {errors.U_fd_vs_fe:.2e}, "
+        f"‖v^e − v^d‖∞ = {errors.V_fd_vs_fe:.2e} (FD stopped at t = {fd.t:.1f})",
     )
     return [Path(out) / name]
 

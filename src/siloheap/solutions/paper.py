@@ -269,7 +269,7 @@ def solve_similarity(case, solver="auto", mesh=None):
         cells=space.cells.copy() if cached else space.cells,
         V_cells=v_cells,
         meta={
-            "method": "fe",
+            "method": "paper",
             "case": case.to_dict(),
             "nodes": space.n,
             "cells": len(space.cells),

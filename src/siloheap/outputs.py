@@ -1,0 +1,203 @@
+"""The names of what the package writes: one definition per output.
+
+Every JSON summary of the command line, and every record that one module writes into a
+result's ``meta`` for another module to read, is a dataclass here: its fields are the
+keys, in the order they are written, and docs/outputs.md gives the meaning of each (a
+test compares the two). A key misspelt where an output is built or read is then an
+error at once, not a field that is silently always ``None``.
+
+The naming scheme
+-----------------
+* Fields of the model keep their mathematical names: ``U``, ``V`` for a similarity
+  solution, ``u``, ``v`` for the evolution's layers.
+* A difference names the field, the method and its reference: ``U_fe`` is
+  ‖U_fe − U‖∞ against the exact solution (the reference is exact when none is named),
+  ``U_fd_vs_fe`` is ‖u^d − U_fe‖∞ between the stopped evolution and the finite elements.
+  The methods: ``exact``, ``fe`` (the true similarity solution), ``paper`` (the paper's
+  construction), ``fd`` (the evolution, on the grid or on the triangulation).
+* A quantity measured by one method carries it as a suffix: ``c_fe``, ``c_fd``,
+  ``seconds_fe``.
+* Rates say what rises or grows: ``rise_rate`` is the standing layer's rate of rise (it
+  tends to c), ``instability_rate`` the growth rate σ of an oscillation.
+"""
+
+from dataclasses import dataclass, field, fields
+
+__all__ = [
+    "Output",
+    "SimilaritySummary",
+    "EvolutionSummary",
+    "CheckSummary",
+    "Comparison",
+    "Table1Row",
+    "Residuals",
+    "EvolutionMeta",
+    "OUTPUTS",
+]
+
+
+def optional(default=None):
+    """A field that is written only when it has a value."""
+    return field(default=default, metadata={"optional": True})
+
+
+@dataclass
+class Output:
+    """A record whose fields are its keys; :meth:`to_dict` writes them in order."""
+
+    def to_dict(self):
+        """The keys and values, leaving out optional fields that have no value."""
+        return {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if not (f.metadata.get("optional") and getattr(self, f.name) is None)
+        }
+
+    @classmethod
+    def keys(cls):
+        """Every key this output can have, in order."""
+        return tuple(f.name for f in fields(cls))
+
+
+@dataclass
+class SimilaritySummary(Output):
+    """``siloheap similarity CASE --json``."""
+
+    method: str
+    c: float
+    nodes: int
+    U_max: float
+    V_min: float
+    V_max: float
+    cells: int | None = optional()
+    seconds: float | None = optional()
+    newton_iterations: int | None = optional()
+    newton_decrement: float | None = optional()
+    exchange_residual_max: float | None = optional()
+    exchange_residual_l1: float | None = optional()
+    out: str | None = optional()
+
+
+@dataclass
+class EvolutionSummary(Output):
+    """``siloheap evolve CASE --json``."""
+
+    t: float
+    steps: int
+    stop: str
+    converged: bool
+    spread: float | None
+    rise_rate: float
+    c: float
+    mass: float
+    poured: float
+    mass_error: float
+    nodes: int
+    discretisation: str
+    out: str | None = optional()
+    instability_rate: float | None = optional()
+    instability_period: float | None = optional()
+
+
+@dataclass
+class CheckSummary(Output):
+    """``siloheap check CASE --json``."""
+
+    silo: str
+    dim: int
+    area: float
+    terms: int
+    h: float
+    grid: list
+    active_nodes: int
+    grid_area: float
+
+
+@dataclass
+class Comparison(Output):
+    """``siloheap compare CASE --json``: the stopped evolution, the true and the paper's similarity solutions."""
+
+    U_fd_vs_fe: float
+    V_fd_vs_fe: float
+    U_paper_vs_fe: float
+    V_paper_vs_fe: float
+    exchange_residual_fe: float | None
+    exchange_residual_paper: float | None
+    compared_nodes: int
+    stop: str
+    t_stop: float
+    steps: int
+    converged: bool
+    c_fe: float
+    c_fd: float
+    rise_rate: float
+    mass_error: float
+    seconds_fe: float
+    seconds_fd: float
+    comparison: str
+    U_fe: float | None = optional()
+    V_fe: float | None = optional()
+    U_fd: float | None = optional()
+    V_fd: float | None = optional()
+
+
+@dataclass
+class Table1Row(Output):
+    """A row of ``siloheap table1 --json``: the errors against the exact solution at one h."""
+
+    h: float
+    U_fe: float
+    U_fd: float
+    V_fe: float
+    V_fd: float
+    t_stop: float
+    steps: int
+    converged: bool
+    seconds: float
+
+
+@dataclass
+class Residuals(Output):
+    """``meta["residuals"]`` of a true finite-element similarity solution.
+
+    Each is a dict with ``max`` and ``l1``: the exchange residual |γ(α − |∇U|)V − c|/c per
+    cell (``exchange`` of the true solution, ``paper_exchange`` of the paper's pair that
+    started Newton's method, when it did), and the weak residual (``weak``).
+    """
+
+    exchange: dict
+    weak: dict
+    paper_exchange: dict | None = optional()
+
+    @classmethod
+    def from_meta(cls, meta):
+        """The residuals recorded in a result's ``meta``, or None where there are none."""
+        record = meta.get("residuals")
+        return None if record is None else cls(**record)
+
+
+@dataclass
+class EvolutionMeta(Output):
+    """``meta`` of an evolution result (saved in its ``.npz``)."""
+
+    method: str
+    discretisation: str
+    stop: str
+    instability: dict | None
+    stability: dict | None
+    case: dict
+    options: dict
+    area: float
+
+
+#: Every output documented in docs/outputs.md, by its heading there.
+OUTPUTS = {
+    "similarity --json": SimilaritySummary,
+    "evolve --json": EvolutionSummary,
+    "check --json": CheckSummary,
+    "compare --json": Comparison,
+    "table1 --json rows": Table1Row,
+    "similarity meta residuals": Residuals,
+    "evolution meta": EvolutionMeta,
+}
+
