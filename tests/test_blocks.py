@@ -50,8 +50,8 @@ def _square(n, **options):
 
 
 def _assert_same_run(a, b):
-    assert (a.steps, a.t, a.poured, a.spread, a.growth, a.v_residual) == (
-        b.steps, b.t, b.poured, b.spread, b.growth, b.v_residual,
+    assert (a.steps, a.t, a.poured, a.spread, a.rise_rate, a.v_residual) == (
+        b.steps, b.t, b.poured, b.spread, b.rise_rate, b.v_residual,
     )  # fmt: skip
     assert (a.converged, a.meta["stop"], a.meta["instability"]) == (b.converged, b.meta["stop"], b.meta["instability"])
     np.testing.assert_array_equal(a.u, b.u)

@@ -48,7 +48,7 @@ def test_runs_stop_with_mass_conserved_and_v_positive(name, material):
     assert run.c == pytest.approx(total, rel=1e-14)  # Ω = (0, 1) exactly: half cells on the walls
     # The standing layer grows at c up to the change of the rolling layer, which at the stop
     # is of the order of tol (measured: at most 1.2e-3 relative with tol = 1e-3).
-    assert run.growth == pytest.approx(run.c, rel=2 * run.meta["options"]["tol"])
+    assert run.rise_rate == pytest.approx(run.c, rel=2 * run.meta["options"]["tol"])
 
 
 def test_node_based_variant_loses_mass():

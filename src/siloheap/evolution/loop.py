@@ -38,6 +38,7 @@ import time
 import numpy as np
 
 from ..errors import CaseError, EvolutionError
+from ..outputs import EvolutionMeta
 from ..results import EvolutionResult
 from .control import TimeStepController
 from ..problem.options import SAFETY, EvolutionOptions
@@ -316,19 +317,20 @@ class Evolution:
             poured=float(state.poured),
             converged=bool(state.converged),
             spread=float(state.spread),
-            growth=float(state.growth),
+            rise_rate=float(state.growth),
             c=stepper.mass_rate(state.t) / stepper.area,
             **stepper.layout(),
             v_residual=float(state.v_residual),
-            meta={
-                "method": "fd",
-                "stop": reason,
-                "instability": self._instability(reason),
-                "stability": None if self.check is None else self.check.summary,
-                "case": self.case.to_dict(),
-                "options": self.options.to_dict(),
-                "area": stepper.area,
-            },
+            meta=EvolutionMeta(
+                method="fd",
+                discretisation=stepper.name,
+                stop=reason,
+                instability=self._instability(reason),
+                stability=None if self.check is None else self.check.summary,
+                case=self.case.to_dict(),
+                options=self.options.to_dict(),
+                area=stepper.area,
+            ).to_dict(),
             **snaps,
         )
 

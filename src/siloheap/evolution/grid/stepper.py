@@ -85,6 +85,9 @@ class GridStepper(Stepper):
         The thread policy of the compiled backend (None with the numpy twin).
     """
 
+    #: The discretisation, as outputs name it.
+    name = "grid"
+
     def __init__(self, case, options):
         from ...threads import ThreadPolicy
         from . import kernels

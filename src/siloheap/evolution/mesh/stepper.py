@@ -159,6 +159,9 @@ class MeshStepper(Stepper):
     Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
     """
 
+    #: The discretisation, as outputs name it.
+    name = "mesh"
+
     def __init__(
         self, problem, h=None, source=None, material=None, *, mesh=None, backend="numba", threads=None, negative="raise"
     ):
