@@ -34,9 +34,10 @@ import time
 import numpy as np
 
 from ..errors import CaseError
+from ..outputs import Residuals
 from ..results import SimilarityResult
-from .paper import AMG_MAX_COARSE, AMG_MAXITER, DIRECT_MAX_NODES, SOLVERS, solve_neumann
 from ..threads import with_serial_blas
+from .paper import AMG_MAX_COARSE, AMG_MAXITER, DIRECT_MAX_NODES, SOLVERS, solve_neumann
 
 __all__ = [
     "minimise",
@@ -890,7 +891,7 @@ def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWT
     coarse_case = _coarse_case(case) if nested else None
     if start == "coarse" and coarse_case is None:
         raise CaseError("start", "no coarser mesh of this silo (1D, or a spacing that does not divide)")
-    residuals = {}
+    paper_exchange = None
     if coarse_case is not None:
         coarse_mesh = mesh_silo(coarse_case.silo, coarse_case.h)
         coarse = solve_true_similarity(coarse_case, solver, mesh=coarse_mesh, start="auto", tol=tol)
@@ -901,14 +902,17 @@ def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWT
         paper = solve_similarity(case, solver=solver, mesh=mesh)
         U0 = paper.U
         start_info = {"kind": "paper", "solver": paper.meta["solver"]}
-        residuals["paper_exchange"] = exchange_residual(space, paper.U, paper.V_cells, c_h, mat)
+        paper_exchange = exchange_residual(space, paper.U, paper.V_cells, c_h, mat)
     timings["start"] = time.perf_counter() - clock
 
     U, info = minimise(space, load, c_h, mat, U0, solver=solver, tol=tol)
     timings["newton"] = info["seconds"]
     v_cells = rolling_layer(space, U, c_h, mat)
-    residuals["exchange"] = exchange_residual(space, U, v_cells, c_h, mat)
-    residuals["weak"] = weak_residual(space, U, v_cells, load, c_h, mat)
+    residuals = Residuals(
+        exchange=exchange_residual(space, U, v_cells, c_h, mat),
+        weak=weak_residual(space, U, v_cells, load, c_h, mat),
+        paper_exchange=paper_exchange,
+    )
     total = time.perf_counter() - start_clock
     return SimilarityResult(
         points=space.points,
@@ -929,9 +933,9 @@ def solve_true_similarity(case, solver="auto", mesh=None, start="auto", tol=NEWT
             "newton": info,
             "newton_iterations": info["iterations"],
             "newton_decrement": info["decrement"],
-            "residuals": residuals,
-            "exchange_residual_max": residuals["exchange"]["max"],
-            "exchange_residual_l1": residuals["exchange"]["l1"],
+            "residuals": residuals.to_dict(),
+            "exchange_residual_max": residuals.exchange["max"],
+            "exchange_residual_l1": residuals.exchange["l1"],
             "timings": timings,
             "seconds": total,
         },
