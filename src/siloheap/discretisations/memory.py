@@ -6,8 +6,7 @@ the environment variable ``SILOHEAP_NO_MEMORY_CHECK=1`` (the CLI's ``--no-memory
 skips the check, for the brave.
 """
 
-import os
-
+from .. import environment
 from ..errors import CaseError
 
 __all__ = ["check", "available", "GRID_BYTES_PER_NODE", "MESH_BYTES_PER_NODE", "SKIP_VARIABLE"]
@@ -18,7 +17,7 @@ GRID_BYTES_PER_NODE = 112
 #: Bytes per node of a finite-element solve: measured peak 0.93 GB at 9.9·10⁵ nodes for the
 #: paper's method; the Newton solve keeps a few more vectors. Rounded up.
 MESH_BYTES_PER_NODE = 1500
-SKIP_VARIABLE = "SILOHEAP_NO_MEMORY_CHECK"
+SKIP_VARIABLE = environment.NO_MEMORY_CHECK
 
 
 def available():
@@ -49,7 +48,7 @@ def check(nodes, bytes_per_node, what):
     CaseError
         ``grid.h: ...`` naming the size needed and the size available.
     """
-    if os.environ.get(SKIP_VARIABLE):
+    if environment.flag(SKIP_VARIABLE):
         return
     need = float(nodes) * bytes_per_node
     have = available()

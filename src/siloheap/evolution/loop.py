@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import CaseError, EvolutionError
 from ..outputs import EvolutionMeta
 from ..results import EvolutionResult
@@ -179,31 +180,33 @@ class Evolution:
         for tracker in trackers:
             reason = tracker.initialize(self, state) or reason
         try:
-            while reason is None:
-                reason = self._limit_reached(state, control, start, wall_time)
-                if reason is not None:
-                    break
-                steps = self._block(state, control, u_new, v_new, trackers)
-                if steps is not None:
-                    u_new, v_new = self.previous
+            with interrupts.deferred():
+                while reason is None:
+                    interrupts.check()  # a signal ends the run here, between two steps
+                    reason = self._limit_reached(state, control, start, wall_time)
+                    if reason is not None:
+                        break
+                    steps = self._block(state, control, u_new, v_new, trackers)
+                    if steps is not None:
+                        u_new, v_new = self.previous
+                        for tracker in trackers:
+                            reason = tracker.handle_steps(self, state, steps) or reason
+                        continue
+                    dt, landing, target, stats, rate_now, poured = self._advance(state, control, u_new, v_new)
+                    state.u, u_new = u_new, state.u
+                    state.v, v_new = v_new, state.v
+                    # The buffers now hold the state before the step, until the next one.
+                    self.previous = (u_new, v_new)
+                    state.dt = dt
+                    state.t = target if landing else state.t + dt
+                    state.steps += 1
+                    state.poured = poured
+                    state.rate = rate_now if rate_now > 0 else state.rate
+                    mean = stats.du_sum / stepper.n_active
+                    state.growth = stats.du_volume / (dt * stepper.area)
+                    state.spread = (stats.du_max - stats.du_min) / mean if mean > 0 else np.inf
                     for tracker in trackers:
-                        reason = tracker.handle_steps(self, state, steps) or reason
-                    continue
-                dt, landing, target, stats, rate_now, poured = self._advance(state, control, u_new, v_new)
-                state.u, u_new = u_new, state.u
-                state.v, v_new = v_new, state.v
-                # The buffers now hold the state before the step, until the next one.
-                self.previous = (u_new, v_new)
-                state.dt = dt
-                state.t = target if landing else state.t + dt
-                state.steps += 1
-                state.poured = poured
-                state.rate = rate_now if rate_now > 0 else state.rate
-                mean = stats.du_sum / stepper.n_active
-                state.growth = stats.du_volume / (dt * stepper.area)
-                state.spread = (stats.du_max - stats.du_min) / mean if mean > 0 else np.inf
-                for tracker in trackers:
-                    reason = tracker.handle(self, state) or reason
+                        reason = tracker.handle(self, state) or reason
         finally:
             for tracker in trackers:
                 tracker.finalize(self, state, reason)

@@ -3,8 +3,8 @@
 Exit codes: 0 on success, 1 when a run fails numerically (its last good state is
 kept), 2 on bad input (one line on standard error naming the key and the reason),
 3 when a file cannot be written, 4 when an evolution does not settle into a
-similarity state (a sustained oscillation: see ``siloheap stability``), 130 when
-interrupted.
+similarity state (a sustained oscillation: see ``siloheap stability``), 128 + the
+signal when interrupted by SIGINT, SIGTERM or SIGHUP (130, 143, 129).
 """
 
 import argparse
@@ -21,7 +21,7 @@ __all__ = ["main"]
 
 #: Exit statuses (documented in the README).
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_IO, EXIT_UNSTABLE = 0, 1, 2, 3, 4
-EXIT_INTERNAL, EXIT_INTERRUPTED = 70, 130
+EXIT_INTERNAL = 70
 #: Intensities of ``stability --scan``.
 SCAN_POINTS = 13
 #: Seconds between checkpoints when --checkpoint-every is not given.
@@ -338,7 +338,7 @@ def cmd_evolve(args):
         result = evolution.run(state=state, trackers=trackers, wall_time=args.wall_time)
     except EvolutionError as exc:
         kept = f"; last good state saved to {args.checkpoint}" if args.checkpoint else ""
-        print(f"siloheap: evolution failed: {exc}{kept}", file=sys.stderr)
+        _error(f"siloheap: evolution failed: {exc}{kept}")
         return EXIT_FAILED
     if args.out:
         result.save(args.out)
@@ -367,12 +367,11 @@ def cmd_evolve(args):
     _print(summary, args.json, f"evolution of {args.case}")
     if result.meta["stop"] == "unstable":
         period = instability["period"]
-        print(
+        _error(
             f"siloheap: the evolution does not settle: its similarity spread stopped decreasing at "
             f"t = {result.t:.4g} (growth {instability['growth']:.3g} per unit time"
             + (f", period {period:.3g}" if period else "")
-            + f"); see `siloheap stability {args.case}`",
-            file=sys.stderr,
+            + f"); see `siloheap stability {args.case}`"
         )
         return EXIT_UNSTABLE
     return 0
@@ -504,34 +503,58 @@ COMMANDS = {
 }
 
 
+def _error(line):
+    """One line on standard error; nothing where standard error is closed (never on stdout)."""
+    stream = sys.stderr
+    if stream is None:
+        return
+    try:
+        print(line, file=stream, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def _tolerant_streams():
+    """Text that the output encoding cannot spell (a non-ASCII path under PYTHONIOENCODING=ascii) is escaped."""
+    for stream in (sys.stdout, sys.stderr):
+        if stream is not None and hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
+
+
 def main(argv=None):
     """Entry point of the ``siloheap`` command; returns the exit code.
 
     Every failure is one line on standard error and a distinct status: bad input (2),
-    a file that cannot be written (3), an interruption (130; a configured checkpoint
-    keeps the last state), a closed output pipe (quiet, 0), a numerical failure (1,
-    from the commands), an evolution that does not settle (4). Anything else is an
-    internal error (70); ``SILOHEAP_DEBUG=1`` shows its traceback.
+    a file that cannot be written (3), an interruption by SIGINT, SIGTERM or SIGHUP
+    (128 + the signal: 130, 143, 129; a configured checkpoint keeps the last state), a
+    closed output pipe (quiet, 0), a numerical failure (1, from the commands), an
+    evolution that does not settle (4). Anything else is an internal error (70);
+    ``SILOHEAP_DEBUG=1`` shows its traceback. Standard output carries only the result.
     """
     import os
+    import signal
 
+    from .. import environment, interrupts
+
+    _tolerant_streams()
+    interrupts.install()
     try:
         args = build_parser().parse_args(None if argv is None else [str(a) for a in argv])
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return exc.code
-    if getattr(args, "no_memory_check", False):
-        from ..discretisations.memory import SKIP_VARIABLE
-
-        os.environ[SKIP_VARIABLE] = "1"
     try:
+        debug = environment.flag(environment.DEBUG)
+        if getattr(args, "no_memory_check", False):
+            os.environ[environment.NO_MEMORY_CHECK] = "1"
         return COMMANDS[args.command](args) or EXIT_OK
     except CaseError as exc:
-        print(f"siloheap: error: {exc}", file=sys.stderr)
+        _error(f"siloheap: error: {exc}")
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
         kept = f"; the last state is in {args.checkpoint}" if getattr(args, "checkpoint", None) else ""
-        print(f"siloheap: interrupted{kept}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        _error(f"siloheap: interrupted by {signal.Signals(signum).name}{kept}")
+        return 128 + int(signum)
     except BrokenPipeError:
         # The reader went away (siloheap ... | head): nothing more to say, to nobody.
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -539,15 +562,15 @@ def main(argv=None):
         return EXIT_OK
     except OSError as exc:
         name = f" {exc.filename}" if exc.filename else ""
-        print(f"siloheap: error: cannot write{name}: {exc.strerror or exc}", file=sys.stderr)
+        _error(f"siloheap: error: cannot write{name}: {exc.strerror or exc}")
         return EXIT_IO
     except MemoryError:
-        print("siloheap: error: out of memory (try a coarser grid.h)", file=sys.stderr)
+        _error("siloheap: error: out of memory (try a coarser grid.h)")
         return EXIT_IO
     except Exception as exc:
-        if os.environ.get("SILOHEAP_DEBUG"):
+        if debug:
             raise
-        print(f"siloheap: internal error: {type(exc).__name__}: {exc} (SILOHEAP_DEBUG=1 shows where)", file=sys.stderr)
+        _error(f"siloheap: internal error: {type(exc).__name__}: {exc} (SILOHEAP_DEBUG=1 shows where)")
         return EXIT_INTERNAL
 
 

@@ -37,6 +37,7 @@ each table are the fields of its dataclass (:mod:`siloheap.schema`);
 ``docs/case-files.md`` documents them.
 """
 
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -55,6 +56,9 @@ __all__ = ["Case", "load_case", "TOP_KEYS"]
 TOP_KEYS = ("title", "silo", "material", "source", "grid", "evolution")
 #: Keys of the ``[grid]`` table.
 GRID_KEYS = ("h",)
+#: The largest case file read: a case is a few hundred bytes, a polygon of the largest
+#: accepted vertex count some hundred kilobytes; /dev/zero or a stray log is refused.
+MAX_CASE_BYTES = 2**20
 
 
 @dataclass
@@ -159,13 +163,27 @@ def load_case(path):
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        info = path.stat()  # before opening: a FIFO with no writer would block the open
+    except OSError as exc:
+        raise CaseError("", f"cannot read the case file {str(path)!r}: {exc.strerror}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise CaseError("", f"the case file {str(path)!r} is not a regular file")
+    if info.st_size > MAX_CASE_BYTES:
+        raise CaseError("", f"the case file {str(path)!r} has {info.st_size} bytes: more than {MAX_CASE_BYTES}")
+    try:
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_CASE_BYTES + 1)
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise CaseError("", f"{path.name} is not a text file in UTF-8") from None
     except OSError as exc:
         raise CaseError("", f"cannot read the case file {str(path)!r}: {exc.strerror}") from None
+    if len(raw) > MAX_CASE_BYTES:
+        raise CaseError("", f"the case file {str(path)!r} has more than {MAX_CASE_BYTES} bytes")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError("", f"{path.name} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise CaseError("", f"{path.name} nests its tables or arrays too deeply") from None
     return Case.from_dict(data)
