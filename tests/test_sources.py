@@ -156,3 +156,65 @@ def test_frozen_terms_are_the_term_at_that_time():
     np.testing.assert_array_equal(ball.frozen(9.0).center, [0.5, 0.5])
     box = sh.Box([0.2, 0.2], [0.4, 0.4], 1.0)
     assert box.frozen(3.0) is box
+
+
+def test_constant_after_is_when_the_source_stops_changing():
+    """f(·, t) = f(·, constant_after) for every later t (a ball stays at its path's last centre), and not
+    just before it; 0 for a static source, inf with a function of t."""
+    silo = sh.Rectangle((1.0, 1.0))
+    grid = Grid(silo, 0.05)
+    source = _validated(
+        [
+            sh.Box([0.1, 0.1], [0.2, 0.2], 1.0),
+            sh.Ball(None, 0.1, 1.0, path=[[0.0, 0.3, 0.5], [5.0, 0.5, 0.5]]),
+            sh.Ball(None, 0.1, 1.0, path=[[1.0, 0.7, 0.3], [3.0, 0.7, 0.7]]),
+        ],
+        silo,
+    )
+    assert source.constant_after == 5.0
+    final = source.cell_masses(grid.bounds, t=5.0)
+    for t in (5.0 + 1e-12, 7.0, 1e6):
+        np.testing.assert_array_equal(source.cell_masses(grid.bounds, t=t), final)
+    assert not np.array_equal(source.cell_masses(grid.bounds, t=4.9), final)
+    np.testing.assert_array_equal(source.frozen(5.0).cell_masses(grid.bounds), final)
+    assert _validated([sh.Ball([0.5, 0.5], 0.1, 1.0), sh.Uniform(0.1)], silo).constant_after == 0.0
+    rain = sh.Function(lambda p, t: np.full(len(p), 1.0 + t), time_dependent=True)
+    assert _validated([sh.Uniform(0.1), rain], silo).constant_after == np.inf
+
+
+def test_extent_holds_every_cell_a_term_ever_pours_into():
+    """The cells with mass lie in the term's extent at every time (a moving ball: its whole path swept)."""
+    silo = sh.Rectangle((1.0, 1.0))
+    grid = Grid(silo, 0.05)
+    terms = [
+        sh.Ball(None, 0.1, 1.0, path=[[0.0, 0.3, 0.5], [2.0, 0.6, 0.4], [5.0, 0.5, 0.8]]),
+        sh.Ball([0.4, 0.6], 0.15, 1.0),
+        sh.Box([0.2, 0.3], [0.5, 0.45], 2.0),
+        sh.Point([0.55, 0.5], 0.3),
+    ]
+    (xlo, xhi), (ylo, yhi) = grid.bounds
+    for term in terms:
+        term.validate(silo, "source[0]")
+        lower, upper = term.extent()
+        for t in np.linspace(-1.0, 6.0, 29):
+            rows, cols = np.nonzero(sh.Source([term]).cell_masses(grid.bounds, t=t))
+            assert np.all((xhi[cols] >= lower[0]) & (xlo[cols] <= upper[0]))
+            assert np.all((yhi[rows] >= lower[1]) & (ylo[rows] <= upper[1]))
+    assert sh.Uniform(1.0).extent() is None
+
+
+def test_total_mass_and_singular():
+    """Each term's exact mass inside Ω_h: π r² f, the box's area · f, the point's mass, |Ω_h| f; only the
+    point mass is singular (a measure, not a function)."""
+    cells = (np.zeros((1, 1, 2)), np.zeros((1, 1)))
+    terms = [
+        sh.Ball([0.5, 0.5], 0.2, 2.0),
+        sh.Box([0.1, 0.2], [0.4, 0.7], 0.5),
+        sh.Point([0.5, 0.5], 0.3),
+        sh.Uniform(0.1),
+    ]
+    masses = [np.pi * 0.04 * 2.0, 0.3 * 0.5 * 0.5, 0.3, 0.1 * 0.9]
+    for term, mass in zip(terms, masses):
+        term.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
+        assert term.total_mass(0.9, cells) == pytest.approx(mass, rel=1e-15)
+        assert term.singular == (term.kind == "point")

@@ -45,7 +45,7 @@ from .control import TimeStepController
 from ..problem.options import SAFETY, EvolutionOptions
 from .state import State
 from .grid.stepper import GridStepper
-from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps
+from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps, Tracker
 
 __all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "SAFETY", "NEGATIVE_RTOL"]
 
@@ -112,16 +112,20 @@ class Evolution:
         return self.stepper.mass(state.u, state.v)
 
     def stop_rules(self):
-        """The trackers that decide how a run with a static source ends.
+        """The trackers that decide how a run ends once its source is constant.
 
-        The similarity criterion, and the watch that ends an unstable or stalled run
-        (docs/method.md §5.5). A source that changes with time has no similarity state:
-        its runs end at their limits.
+        The similarity criterion, the stability check of the state it stops at, and the
+        watch that ends an unstable or stalled run (docs/method.md §5.5), armed from the
+        stepper's ``constant_after`` on: at once for a static source, at the end of a
+        moving inlet's path (§5.6). A source that may change at any time (a function of
+        t) has no similarity state: its runs end at their limits.
         """
-        if not self.stepper.static:
+        since = self.stepper.constant_after
+        if not math.isfinite(since):
             return []
         self.watch, self.check = OscillationWatch(), StabilityCheck()
-        return [SimilarityStop(self.options.tol), self.check, self.watch]
+        rules = [SimilarityStop(self.options.tol), self.check, self.watch]
+        return rules if since <= 0 else [_ArmedFrom(rule, since) for rule in rules]
 
     def resume(self, path):
         """The state saved in a checkpoint, after checking that it belongs to this run.
@@ -173,7 +177,9 @@ class Evolution:
         if state.u.shape != stepper.shape:
             raise CaseError("resume", f"the state has grid shape {state.u.shape}, the case {stepper.shape}")
         trackers = [*self.stop_rules(), Snapshots(opts.snapshots), *trackers]
-        control = TimeStepController(opts.safety, [*opts.snapshots, opts.t_max], opts.t_max)
+        # A step lands on the time the source becomes constant: every step after it is a static source's.
+        since = [stepper.constant_after] if 0 < stepper.constant_after < opts.t_max else []
+        control = TimeStepController(opts.safety, [*opts.snapshots, opts.t_max, *since], opts.t_max)
         u_new, v_new = np.empty_like(state.u), np.empty_like(state.v)
         start = time.monotonic()
         reason = None
@@ -236,7 +242,7 @@ class Evolution:
         limit = stepper.block_steps
         if opts.max_steps is not None:
             limit = min(limit, opts.max_steps - state.steps)
-        if limit < 2:
+        if limit < 2 or state.t < stepper.constant_after:
             return None
         horizon = self._horizon(trackers, state)
         if horizon is None:
@@ -342,6 +348,45 @@ class Evolution:
         if reason not in UNSETTLED:
             return None
         return next((t.measured for t in (self.check, self.watch) if t is not None and t.measured), None)
+
+
+class _ArmedFrom(Tracker):
+    """A stop rule armed at the first state at or after ``since`` (the source constant from then on).
+
+    Before that state it decides nothing and lets no block run past ``since``. At that
+    state the rule is initialised, and it handles the states after it: a run resumed
+    from a checkpoint at or after ``since`` initialises its rules at the state it
+    resumes from, as a run with a static source does, so both runs take the same steps.
+
+    References
+    ----------
+    docs/method.md §5.6.
+    """
+
+    def __init__(self, rule, since):
+        self.rule, self.since, self.armed = rule, since, False
+
+    def _arm(self, evolution, state):
+        if self.armed or not state.t >= self.since:
+            return None
+        self.armed = True
+        return self.rule.initialize(evolution, state)
+
+    def initialize(self, evolution, state):
+        return self._arm(evolution, state)
+
+    def handle(self, evolution, state):
+        return self.rule.handle(evolution, state) if self.armed else self._arm(evolution, state)
+
+    def horizon(self, evolution, state):
+        return self.rule.horizon(evolution, state) if self.armed else Horizon(t=self.since)
+
+    def handle_steps(self, evolution, state, steps):
+        return self.rule.handle_steps(evolution, state, steps) if self.armed else self._arm(evolution, state)
+
+    def finalize(self, evolution, state, reason):
+        if self.armed:
+            self.rule.finalize(evolution, state, reason)
 
 
 def _last_good(state):

@@ -34,6 +34,10 @@ class Stepper(ABC):
         The rate that sets the first step from the empty silo, which has none.
     static : bool
         True when the source does not change with time.
+    constant_after : float
+        The time from which the source no longer changes (0 when static, the end of a
+        moving inlet's path, inf with a function of t): the step is a static source's
+        from then on, blocks may be taken and the stop rules are armed.
     """
 
     shape: tuple
@@ -41,6 +45,7 @@ class Stepper(ABC):
     points: np.ndarray
     first_rate: float
     static: bool
+    constant_after: float = 0.0
     #: The most steps :meth:`block` takes in one call; 1: the stepper has no blocks.
     block_steps: int = 1
 

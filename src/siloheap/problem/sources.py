@@ -8,11 +8,18 @@ method needs:
 * the exact 1D solution: the cumulative mass F(x) = ∫_0^x f and its breakpoints;
 * the exact radial solution: the mass inside a disk about the silo's centre;
 * the finite-difference evolution: the mass in each control volume (a rectangle);
-* the finite elements: the P1 load vector ∫ f φ_i.
+* the finite elements: the P1 load vector ∫ f φ_i;
+* the true similarity solution's residual: ∫ f φ for smooth test functions φ and the
+  mass ∫ f, to round-off on each term's own support;
+* the evolution: the box a term can ever touch, and the time from which it no longer
+  changes (:attr:`Source.constant_after`).
+
+A term also answers for its kind: :meth:`~_Term.scaled` (f ↦ k f),
+:meth:`~_Term.frozen` (f(·, t) held fixed), ``singular`` (a point mass, not a function).
 
 References
 ----------
-docs/method.md §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f).
+docs/method.md §3 (exact solutions), §4 (load quadrature), §5 (control-volume means of f), §5.6 (sources that become constant).
 """
 
 import dataclasses
@@ -38,6 +45,10 @@ CUMULATIVE_LEVELS = 50
 #: load vector is integrated (docs/method.md §4: the quadrature error must sit well below the
 #: mesh error; it falls like 4^-levels relative to h²).
 CLIP_LEVELS = 4
+#: Gauss points per direction of the exact moments ∫ f φ of a ball or a box
+#: (:meth:`_Term.moments`): round-off for the smooth test functions of the true
+#: similarity solution's residual.
+MOMENT_POINTS = 48
 
 
 _number = schema.number
@@ -98,6 +109,13 @@ class _Term(schema.Table, family="source", selector="kind"):
     """
 
     time_dependent = False
+    #: True for a measure that is not a function (a Dirac point mass): V is infinite at it.
+    singular = False
+
+    @property
+    def constant_after(self):
+        """The time from which the term no longer changes: 0 for a static term, inf if never known."""
+        return 0.0
 
     def validate(self, silo, key):
         """Raise CaseError unless the term fits the silo (dimension, inside it)."""
@@ -145,6 +163,38 @@ class _Term(schema.Table, family="source", selector="kind"):
         """A time-independent copy of the term: f(·, t) held fixed. A static term returns itself."""
         return self
 
+    def extent(self):
+        """The box (lower, upper), each shape (d,), outside which the term is zero at all times.
+
+        None where it may be non-zero anywhere in the silo (a uniform rain, a function).
+        """
+        return None
+
+    def moments(self, phi, cells):
+        """∫ f φ_k for K smooth functions φ_k on a 2D silo, shape (K,), to round-off.
+
+        Parameters
+        ----------
+        phi : callable
+            Points (..., 2) → values (K, ...).
+        cells : (ndarray, ndarray)
+            A quadrature on the cells of Ω_h: points (m, q, 2) and weights (m, q),
+            for the terms with no exact rule of their own (a uniform rain, a function).
+        """
+        raise CaseError("source", f"no exact moments for a {self.kind} term")
+
+    def total_mass(self, area, cells):
+        """∫_{Ω_h} f for a term inside Ω_h, exactly (a function: by the quadrature ``cells``).
+
+        Parameters
+        ----------
+        area : float
+            |Ω_h|.
+        cells : (ndarray, ndarray)
+            As in :meth:`moments`.
+        """
+        raise CaseError("source", f"no exact mass for a {self.kind} term")
+
 
 @dataclass
 class Box(_Term, kind="box"):
@@ -165,6 +215,21 @@ class Box(_Term, kind="box"):
 
     def breakpoints(self):
         return np.array([self.lower[0], self.upper[0]])
+
+    def extent(self):
+        return self.lower, self.upper
+
+    def moments(self, phi, cells):
+        g, w = np.polynomial.legendre.leggauss(MOMENT_POINTS)
+        lo, hi = self.lower, self.upper
+        xs = 0.5 * (lo[0] + hi[0]) + 0.5 * (hi[0] - lo[0]) * g
+        ys = 0.5 * (lo[1] + hi[1]) + 0.5 * (hi[1] - lo[1]) * g
+        x = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
+        weight = np.outer(0.5 * (hi[0] - lo[0]) * w, 0.5 * (hi[1] - lo[1]) * w)
+        return self.intensity * np.einsum("kij,ij->k", phi(x), weight)
+
+    def total_mass(self, area, cells):
+        return self.intensity * float(np.prod(self.upper - self.lower))
 
     def cumulative(self, x):
         return self.intensity * _overlap(0.0 * x, x, self.lower[0], self.upper[0])
@@ -209,6 +274,11 @@ class Ball(_Term, kind="ball"):
     def time_dependent(self):
         return self.path is not None
 
+    @property
+    def constant_after(self):
+        """The end of the path (the ball stays at its last centre after it); 0 for a fixed ball."""
+        return 0.0 if self.path is None else float(self.path[-1, 0])
+
     def validate(self, silo, key):
         self.radius = _number(self.radius, f"{key}.radius")
         self.intensity = _number(self.intensity, f"{key}.intensity")
@@ -245,6 +315,24 @@ class Ball(_Term, kind="ball"):
         if self.path is None:
             return self
         return Ball(center=np.asarray(self.center_at(t), dtype=float), radius=self.radius, intensity=self.intensity)
+
+    def extent(self):
+        centres = self.center[None, :] if self.path is None else self.path[:, 1:]
+        return centres.min(axis=0) - self.radius, centres.max(axis=0) + self.radius
+
+    def moments(self, phi, cells):
+        # Polar Gauss–Legendre in r, the trapezoidal rule (spectral) in θ.
+        if self.path is not None:
+            return super().moments(phi, cells)
+        g, w = np.polynomial.legendre.leggauss(MOMENT_POINTS)
+        r = 0.5 * self.radius * (g + 1.0)
+        theta = 2.0 * np.pi * np.arange(2 * MOMENT_POINTS) / (2 * MOMENT_POINTS)
+        x = self.center + np.stack([np.outer(r, np.cos(theta)), np.outer(r, np.sin(theta))], axis=-1)
+        weight = np.outer(0.5 * self.radius * w * r, np.full(len(theta), 2.0 * np.pi / len(theta)))
+        return self.intensity * np.einsum("kij,ij->k", phi(x), weight)
+
+    def total_mass(self, area, cells):
+        return self.intensity * np.pi * self.radius**2
 
     def breakpoints(self):
         return np.array([self.center[0] - self.radius, self.center[0] + self.radius])
@@ -290,6 +378,7 @@ class Point(_Term, kind="point"):
 
     at: np.ndarray
     mass: float
+    singular = True
 
     def validate(self, silo, key):
         self.at = _vector(self.at, silo.dim, f"{key}.at")
@@ -332,6 +421,15 @@ class Point(_Term, kind="point"):
     def scaled(self, factor):
         return dataclasses.replace(self, mass=factor * self.mass)
 
+    def extent(self):
+        return self.at, self.at
+
+    def moments(self, phi, cells):
+        return self.mass * phi(self.at[None, :])[:, 0]
+
+    def total_mass(self, area, cells):
+        return self.mass
+
 
 @dataclass
 class Uniform(_Term, kind="uniform"):
@@ -358,6 +456,14 @@ class Uniform(_Term, kind="uniform"):
 
     def load(self, mesh, silo):
         return self.intensity * mesh.basis_integrals()
+
+    def moments(self, phi, cells):
+        xq, wq = cells
+        values = phi(xq)
+        return self.intensity * (values.reshape(len(values), -1) @ wq.ravel())
+
+    def total_mass(self, area, cells):
+        return self.intensity * area
 
 
 @dataclass
@@ -401,6 +507,22 @@ class Function(_Term):
         if self.time_dependent:
             return dataclasses.replace(self, func=lambda x, t: factor * np.asarray(func(x, t)))
         return dataclasses.replace(self, func=lambda x: factor * np.asarray(func(x)))
+
+    @property
+    def constant_after(self):
+        """0 for f(x); inf for f(x, t), which may change at any time."""
+        return np.inf if self.time_dependent else 0.0
+
+    def moments(self, phi, cells):
+        if self.time_dependent:
+            return super().moments(phi, cells)
+        xq, wq = cells
+        values = self(xq.reshape(-1, xq.shape[-1])).reshape(xq.shape[:2])
+        return np.einsum("kmq,mq->k", phi(xq), values * wq)
+
+    def total_mass(self, area, cells):
+        xq, wq = cells
+        return float((self(xq.reshape(-1, xq.shape[-1])).reshape(xq.shape[:2]) * wq).sum())
 
     def frozen(self, t):
         """f(·, t) as a function of x alone (itself when f does not depend on t)."""
@@ -517,6 +639,16 @@ class Source:
     def time_dependent(self):
         """True when some term changes with time (a moving ball, a function of t)."""
         return any(term.time_dependent for term in self.terms)
+
+    @property
+    def constant_after(self):
+        """The time from which f no longer changes: 0 for a static source, the latest end of a
+        moving ball's path, inf with a function of t (docs/method.md §5.6)."""
+        return max([0.0, *(term.constant_after for term in self.terms)])
+
+    def frozen(self, t):
+        """The time-independent source f(·, t)."""
+        return Source([term.frozen(t) for term in self.terms])
 
     def validate(self, silo):
         """Check every term against the silo; raise CaseError with the term's key."""

@@ -659,37 +659,14 @@ class SmoothTests:
     def moments(self, source, space):
         """∫ f φ for each test function, shape (K,), every source term integrated on its own support.
 
-        Balls (polar Gauss quadrature), points (φ at the point), boxes (tensor Gauss)
-        and uniform rain are integrated to round-off; a function term by the
+        Each term integrates itself (:meth:`~siloheap.problem.sources.Box.moments`):
+        balls, points, boxes and uniform rain to round-off, a function term by the
         degree-6 rule on the mesh's cells. Terms must lie inside Ω_h.
         """
+        cells = _cell_quadrature(space)
         total = np.zeros(len(self.pairs))
         for term in source:
-            if term.kind == "ball" and not term.time_dependent:
-                g, w = np.polynomial.legendre.leggauss(MOMENT_POINTS)
-                r = 0.5 * term.radius * (g + 1.0)
-                theta = 2.0 * np.pi * np.arange(2 * MOMENT_POINTS) / (2 * MOMENT_POINTS)
-                x = term.center + np.stack([np.outer(r, np.cos(theta)), np.outer(r, np.sin(theta))], axis=-1)
-                weight = np.outer(0.5 * term.radius * w * r, np.full(len(theta), 2.0 * np.pi / len(theta)))
-                total += term.intensity * np.einsum("kij,ij->k", self(x)[0], weight)
-            elif term.kind == "point":
-                total += term.mass * self(term.at[None, :])[0][:, 0]
-            elif term.kind == "box":
-                g, w = np.polynomial.legendre.leggauss(MOMENT_POINTS)
-                lo, hi = term.lower, term.upper
-                xs = 0.5 * (lo[0] + hi[0]) + 0.5 * (hi[0] - lo[0]) * g
-                ys = 0.5 * (lo[1] + hi[1]) + 0.5 * (hi[1] - lo[1]) * g
-                x = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1)
-                weight = np.outer(0.5 * (hi[0] - lo[0]) * w, 0.5 * (hi[1] - lo[1]) * w)
-                total += term.intensity * np.einsum("kij,ij->k", self(x)[0], weight)
-            elif term.kind == "uniform":
-                total += term.intensity * self.integrals(space)[0]
-            elif term.kind == "function" and not term.time_dependent:
-                xq, wq = _cell_quadrature(space)
-                values = term(xq.reshape(-1, 2)).reshape(xq.shape[:2])
-                total += np.einsum("kmq,mq->k", self(xq)[0], values * wq)
-            else:
-                raise CaseError("source", f"no exact moments for a {term.kind} term")
+            total += term.moments(lambda x: self(x)[0], cells)
         return total
 
     def integrals(self, space):
@@ -704,8 +681,6 @@ class SmoothTests:
         )
 
 
-#: Gauss points per direction of the exact source moments in :class:`SmoothTests`.
-MOMENT_POINTS = 48
 #: Degree of the cell quadrature of the smooth test functions.
 TEST_QUADRATURE_DEGREE = 6
 
@@ -756,7 +731,8 @@ def smooth_residual(space, U, source, material, tests):
     """
     mean, cell_grads, gram = tests.integrals(space)
     moments = tests.moments(source, space)
-    c = sum(_mass(term, space) for term in source) / space.measure.sum()
+    area, cells = float(space.measure.sum()), _cell_quadrature(space)
+    c = sum(term.total_mass(area, cells) for term in source) / space.measure.sum()
     p, t = _slopes(space, U)
     seen = np.abs(cell_grads).sum(axis=(0, 2)) > 0
     if np.any((t >= material.alpha) & seen):
@@ -767,22 +743,6 @@ def smooth_residual(space, U, source, material, tests):
     flat = -material.gamma / (material.beta * c) * (moments - c * mean)
     R = np.einsum("md,kmd->k", flux, cell_grads) + flat
     return float(np.sqrt(R @ np.linalg.solve(gram, R) / (flat @ np.linalg.solve(gram, flat))))
-
-
-def _mass(term, space):
-    """∫_{Ω_h} f for one term (inside Ω_h), exactly."""
-    if term.kind == "ball":
-        return term.intensity * np.pi * term.radius**2
-    if term.kind == "point":
-        return term.mass
-    if term.kind == "box":
-        return term.intensity * float(np.prod(term.upper - term.lower))
-    if term.kind == "uniform":
-        return term.intensity * float(space.measure.sum())
-    if term.kind == "function":
-        xq, wq = _cell_quadrature(space)
-        return float((term(xq.reshape(-1, 2)).reshape(xq.shape[:2]) * wq).sum())
-    raise CaseError("source", f"no exact mass for a {term.kind} term")
 
 
 def interpolate(space, U, points):

@@ -80,7 +80,7 @@ def _base(case):
         return _Base(silo.length, False, c, w)
     if isinstance(silo, Disk):
         center = np.array(silo.center, dtype=float)
-        if any(term.kind == "point" for term in case.source):
+        if any(term.singular for term in case.source):
             raise CaseError("source", "a point source makes V infinite at the centre: no continuum operator")
         mass = case.source.radial_mass  # raises for a term that is not radial about the centre
         R = silo.radius

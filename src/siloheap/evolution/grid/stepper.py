@@ -29,12 +29,20 @@ class GridSources:
     """The source as the grid kernel sees it: a rate (mass/volume/time) per node.
 
     Time-independent terms are integrated once; moving or time-dependent terms are
-    re-integrated on their own block of cells at every step.
+    re-integrated on their own block of cells at every step until the source's
+    ``constant_after`` (the end of a moving ball's path), and from then on the rate at
+    that time is integrated once and kept, as a static source's (docs/method.md §5.6).
+
+    Attributes
+    ----------
+    constant_after : float
+        The time from which the rate no longer changes (0: static; inf: never known).
     """
 
     def __init__(self, grid, source):
         self.grid = grid
         self.volume = grid.volume
+        self.constant_after = source.constant_after
         self.dynamic = [term for term in source if term.time_dependent]
         static = [term for term in source if not term.time_dependent]
         self.static_masses = source.cell_masses(grid.bounds, 0.0, terms=static) * grid.mask
@@ -43,23 +51,33 @@ class GridSources:
         self.rate = self.static_rate.copy()
         self.static_total = float(self.static_masses.sum())
         self._blocks = []
+        self._final = None
 
     def at(self, t):
         """Rate array (Ny, Nx) and total mass rate Σ |cell| f at time t."""
         if not self.dynamic:
             return self.rate, self.static_total
+        if t >= self.constant_after:
+            if self._final is None:
+                rate = self.static_rate.copy()
+                self._final = (rate, self._add_dynamic(self.constant_after, rate)[1])
+            return self._final
         for block in self._blocks:
             self.rate[block] = self.static_rate[block]
-        self._blocks = []
-        total = self.static_total
+        self._blocks, total = self._add_dynamic(t, self.rate)
+        return self.rate, total
+
+    def _add_dynamic(self, t, rate):
+        """Add the time-dependent terms at time t to ``rate``; their blocks of cells and the total mass rate."""
+        blocks, total = [], self.static_total
         for term in self.dynamic:
             block, masses = term.cell_masses(self.grid.bounds, t)
             masses = masses * self.grid.mask[block]
             vol = self.volume[block]
-            self.rate[block] += np.divide(masses, vol, out=np.zeros_like(masses), where=vol > 0)
+            rate[block] += np.divide(masses, vol, out=np.zeros_like(masses), where=vol > 0)
             total += float(masses.sum())
-            self._blocks.append(block)
-        return self.rate, total
+            blocks.append(block)
+        return blocks, total
 
 
 class GridStepper(Stepper):
@@ -102,6 +120,7 @@ class GridStepper(Stepper):
         self.area = g.area
         self.points = g.points
         self.static = not self.sources.dynamic
+        self.constant_after = self.sources.constant_after
         self._mask = g.mask.astype(np.uint8)
         self._inv_ext = [1.0 / e for e in g.extents]
         self._inv_h = 1.0 / g.h
@@ -115,7 +134,7 @@ class GridStepper(Stepper):
             self.kernel = kernels.numba_step(g.shape)
             self._spans = kernels.open_spans(self._mask)
             self.policy = ThreadPolicy(kernels.worth_threads(g.shape), getattr(options, "threads", None))
-            if self.static:
+            if math.isfinite(self.constant_after):  # blocks once the source is constant
                 self.block_steps = int(min(BLOCK_MAX, max(1, BLOCK_WORK // g.mask.size)))
         else:
             self.kernel = kernels.step_numpy
@@ -166,7 +185,8 @@ class GridStepper(Stepper):
         c[kernels.C_TIME_TOL] = controller.time_tol
         c[kernels.C_DT_MIN] = controller.dt_min
         c[kernels.C_FIRST_RATE] = self.first_rate
-        c[kernels.C_MASS_RATE] = self.sources.static_total
+        f, mass_rate = self.sources.at(t)  # constant over the block, which starts at t ≥ constant_after
+        c[kernels.C_MASS_RATE] = mass_rate
         c[kernels.C_AREA] = self.area
         c[kernels.C_N_ACTIVE] = self.n_active
         c[kernels.C_DIM] = self.grid.dim
@@ -175,7 +195,7 @@ class GridStepper(Stepper):
         c[kernels.C_V_CHANGE_BELOW] = horizon.v_change_below
         c[kernels.C_MAX_STEPS] = self.policy.block_limit(min(max_steps, self.block_steps))
         self._args = (
-            u, v, u_next, v_next, self.sources.rate, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
+            u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
             self._stats, self._spans, c, self.records,
         )  # fmt: skip
         self.policy.run(self._run_block)

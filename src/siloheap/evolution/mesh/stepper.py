@@ -16,7 +16,8 @@ end on it.
 The source enters as the P1 load vector: node i receives the mass ∫ f φ_i per unit
 time, spread over |C_i| = ∫ φ_i. The load vector sums to ∫_{Ω_h} f, so the poured mass
 is exact; a uniform rain gives the rate f at every node. Moving inlets are
-re-integrated at every step on the triangles their path can reach.
+re-integrated at every step on the triangles their path can reach, until the end of
+their path; from then on the load is integrated once and kept, as a fixed inlet's.
 
 :class:`MeshStepper` holds the mesh and the source and does one step at a time; the
 time loop (Δt, stopping, observers) is not here.
@@ -31,7 +32,7 @@ import numpy as np
 from ...discretisations.dual import DualMesh
 from ...errors import CaseError
 from ...problem.material import Material
-from ...problem.sources import Ball, Function, Source
+from ...problem.sources import Source
 from . import kernels as mesh_kernels
 from .kernels import StepStats
 from ..stepper import Stepper
@@ -41,23 +42,14 @@ __all__ = ["MeshStepper", "MeshSources", "StepStats", "BACKENDS"]
 BACKENDS = ("numba", "numpy")
 
 
-def _term_at(term, t):
-    """A time-independent copy of a time-dependent term, frozen at time t."""
-    if isinstance(term, Ball):
-        return Ball(center=np.asarray(term.center_at(t), dtype=float), radius=term.radius, intensity=term.intensity)
-    if isinstance(term, Function):
-        return Function(func=lambda x: term.func(x, t), dim=term.dim)
-    raise CaseError("source", f"a time-dependent {term.kind} term cannot be integrated on a mesh")
-
-
 def _reach(mesh, term):
-    """The sub-mesh of the triangles a time-dependent term can ever touch."""
-    if not isinstance(term, Ball):
+    """The sub-mesh of the triangles a time-dependent term can ever touch (its :meth:`extent`)."""
+    extent = term.extent()
+    if extent is None:
         return mesh
     from ...discretisations.mesh import Mesh
 
-    path = term.path[:, 1:]
-    lower, upper = path.min(axis=0) - term.radius, path.max(axis=0) + term.radius
+    lower, upper = extent
     simplex = mesh.points[mesh.cells]
     near = np.all((simplex.max(axis=1) >= lower) & (simplex.min(axis=1) <= upper), axis=1)
     return Mesh(mesh.points, mesh.cells[near])
@@ -73,11 +65,18 @@ class MeshSources:
     source : siloheap.problem.sources.Source
     volume : ndarray, shape (n,)
         The control volumes |C_i| (= ∫ φ_i).
+
+    Attributes
+    ----------
+    constant_after : float
+        The time from which the rate no longer changes (0: static; inf: never known);
+        from then on the rate at that time is integrated once and kept.
     """
 
     def __init__(self, mesh, silo, source, volume):
         self.silo = silo
         self.inv_volume = 1.0 / volume
+        self.constant_after = source.constant_after
         self.dynamic = [(term, _reach(mesh, term)) for term in source if term.time_dependent]
         static = [term for term in source if not term.time_dependent]
         self.static_load = sum((term.load(mesh, silo) for term in static), np.zeros(len(volume)))
@@ -86,18 +85,29 @@ class MeshSources:
         self._rate = self.static_rate.copy()
         self._t = None
         self._total = self.static_total
+        self._final = None
 
     def at(self, t):
         """Rate array (n,) and total mass rate Σ |C_i| f_i = ∫ f at time t."""
         if not self.dynamic:
             return self.static_rate, self.static_total
+        if t >= self.constant_after:
+            if self._final is None:
+                load = self._load(self.constant_after)
+                self._final = (load * self.inv_volume, float(load.sum()))
+            return self._final
         if t != self._t:
-            load = self.static_load.copy()
-            for term, reach in self.dynamic:
-                load += _term_at(term, t).load(reach, self.silo)
+            load = self._load(t)
             np.multiply(load, self.inv_volume, out=self._rate)
             self._t, self._total = t, float(load.sum())
         return self._rate, self._total
+
+    def _load(self, t):
+        """The load vector (n,) at time t: the static terms' and the time-dependent terms' frozen at t."""
+        load = self.static_load.copy()
+        for term, reach in self.dynamic:
+            load += term.frozen(t).load(reach, self.silo)
+        return load
 
 
 class MeshStepper(Stepper):
@@ -208,6 +218,7 @@ class MeshStepper(Stepper):
         self.volume = self.dual.volume
         self.area = self.dual.area
         self.static = not self.sources.dynamic
+        self.constant_after = self.sources.constant_after
         self.inv_altitude = float(self.dual.inv_altitude.max())
         self.laplacian_rate = float(self.dual.laplacian_rate.max())
         mat = self.material
