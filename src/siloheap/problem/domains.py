@@ -1,9 +1,10 @@
 """Silo cross-sections: the domains Ω in which the heap grows.
 
 A silo is plain data — its shape and size — with the geometric queries the solvers
-need: bounds, measure, whether points, balls and boxes lie inside it, and (in 2D)
-boundary loops for a mesher. Meshes and grids are built from silos elsewhere
-(:mod:`siloheap.discretisations`).
+need: bounds, measure, whether points, balls and boxes lie inside it, its boundary as
+labelled parts (:mod:`siloheap.problem.boundary`; the labels are listed in
+docs/case-files.md) and (in 2D) boundary loops for a mesher. Meshes and grids are
+built from silos elsewhere (:mod:`siloheap.discretisations`).
 """
 
 from abc import ABC, abstractmethod
@@ -15,6 +16,7 @@ import numpy as np
 from .. import schema
 from ..errors import CaseError
 from . import geometry
+from .boundary import ON_BOUNDARY_RTOL, Arc, BoundaryPart, EndPoint, Segment, nearest_part
 
 __all__ = [
     "Silo",
@@ -26,6 +28,8 @@ __all__ = [
     "Polygon",
     "LShape",
     "SILO_KINDS",
+    "RECTANGLE_LABELS",
+    "LSHAPE_LABELS",
 ]
 
 #: Relative tolerance (times the silo's diameter) of the inside tests: a point on the
@@ -49,9 +53,8 @@ class Silo(schema.Table, ABC, family="silo", selector="shape"):
     """
 
     dim: ClassVar[int]
-    #: True when every wall lies on a line x = const or y = const through the corner
-    #: of the bounding box, so that a grid whose spacing divides the extents has its
-    #: nodes on the walls (interval, rectangle, L-shape).
+    #: True when every wall lies on a line x = const or y = const (:meth:`wall_lines`),
+    #: so that a grid can put every wall on its lines (interval, rectangle, L-shape).
     grid_aligned: ClassVar[bool] = False
 
     @abstractmethod
@@ -111,6 +114,46 @@ class Silo(schema.Table, ABC, family="silo", selector="shape"):
     def _tol(self, tol):
         return INSIDE_RTOL * self.diameter if tol is None else tol
 
+    @abstractmethod
+    def boundary_parts(self):
+        """The labelled parts of the boundary, which together cover it.
+
+        Returns
+        -------
+        tuple of siloheap.problem.boundary.BoundaryPart
+            In 2D the outer wall first, then the walls of holes.
+        """
+
+    def boundary_part_of(self, points, rtol=ON_BOUNDARY_RTOL):
+        """Which part each boundary point (or segment midpoint) lies on.
+
+        Parameters
+        ----------
+        points : array_like, shape (k, d)
+        rtol : float
+            A point lies on a part within rtol times the silo's diameter.
+
+        Returns
+        -------
+        ndarray of int, shape (k,)
+            Position in :meth:`boundary_parts` of the nearest part, −1 where no part
+            lies within the tolerance.
+        """
+        index, distance = nearest_part(self.boundary_parts(), points)
+        return np.where(distance <= rtol * self.diameter, index, -1)
+
+    def wall_lines(self):
+        """The coordinates of the lines x = const (and y = const) that carry the walls.
+
+        Only for a grid-aligned silo.
+
+        Returns
+        -------
+        list of ndarray
+            Per axis, the sorted coordinates; the first and last are the bounding box.
+        """
+        raise NotImplementedError(f"the walls of a {self.kind} silo do not lie on grid lines")
+
     def boundary_loops(self, h):
         """Closed polygonal loops approximating the walls, vertices at most h apart.
 
@@ -160,6 +203,11 @@ class Interval(Silo, kind="interval"):
     def contains_box(self, lower, upper):
         return bool(self.contains([lower, upper]).all())
 
+    def boundary_parts(self):
+        return (BoundaryPart("left", EndPoint((0.0,))), BoundaryPart("right", EndPoint((float(self.length),))))
+
+    def wall_lines(self):
+        return [np.array([0.0, float(self.length)])]
 
 
 @dataclass(frozen=True)
@@ -199,6 +247,12 @@ class Rectangle(Silo, kind="rectangle"):
     def boundary_loops(self, h):
         return [_polyline(_rectangle_vertices(np.zeros(2), np.array(self.size)), h)]
 
+    def boundary_parts(self):
+        return _polygon_parts(_rectangle_vertices(np.zeros(2), np.array(self.size)), RECTANGLE_LABELS)
+
+    def wall_lines(self):
+        return [np.array([0.0, float(self.size[0])]), np.array([0.0, float(self.size[1])])]
+
 
 @dataclass(frozen=True)
 class Disk(Silo, kind="disk"):
@@ -234,6 +288,9 @@ class Disk(Silo, kind="disk"):
 
     def boundary_loops(self, h):
         return [_circle(np.array(self.center), self.radius, h)]
+
+    def boundary_parts(self):
+        return (BoundaryPart("rim", Arc(self.center, (float(self.radius),) * 2)),)
 
 
 @dataclass(frozen=True)
@@ -275,6 +332,9 @@ class Ellipse(Silo, kind="ellipse"):
 
     def boundary_loops(self, h):
         return [_ellipse(np.array(self.center), np.array(self.semi_axes), h)]
+
+    def boundary_parts(self):
+        return (BoundaryPart("rim", Arc(self.center, self.semi_axes)),)
 
 
 @dataclass(frozen=True)
@@ -330,21 +390,42 @@ class Annulus(Silo, kind="annulus"):
     def hole_points(self):
         return np.array([self.center])
 
+    def boundary_parts(self):
+        return (
+            BoundaryPart("outer", Arc(self.center, (float(self.radius),) * 2)),
+            BoundaryPart("inner", Arc(self.center, (float(self.inner_radius),) * 2)),
+        )
+
 
 @dataclass(frozen=True)
 class Polygon(Silo, kind="polygon"):
-    """A simple polygon given by its vertices (either orientation)."""
+    """A simple polygon given by its vertices (either orientation).
+
+    The vertices are kept counter-clockwise; a clockwise list is reversed, and
+    ``clockwise`` remembers it, so that edge i is always the one from the given
+    vertex i to vertex i + 1 (its label ``edge_i``) and :meth:`params` gives the
+    vertices back in their given order.
+    """
 
     vertices: tuple
+    clockwise: bool = field(init=False, default=False, repr=False)
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
         verts = schema.points(self.vertices, 2, "silo.vertices", least=3)
         if not geometry.polygon_is_simple(verts):
             raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
-        if geometry.polygon_area(verts) < 0:
+        clockwise = bool(geometry.polygon_area(verts) < 0)
+        if clockwise:
             verts = verts[::-1]
         object.__setattr__(self, "vertices", tuple(map(tuple, verts.tolist())))
+        object.__setattr__(self, "clockwise", clockwise)
+
+    def params(self):
+        out = super().params()
+        if self.clockwise and "vertices" in out:
+            out["vertices"] = out["vertices"][::-1]
+        return out
 
     @property
     def _verts(self):
@@ -374,10 +455,19 @@ class Polygon(Silo, kind="polygon"):
     def boundary_loops(self, h):
         return [_polyline(self._verts, h)]
 
+    def boundary_parts(self):
+        """Edge i, from the given vertex i to vertex i + 1, labelled ``edge_i``."""
+        given = self._verts[::-1] if self.clockwise else self._verts
+        return _polygon_parts(given, [f"edge_{i}" for i in range(len(given))])
+
 
 @dataclass(frozen=True)
 class LShape(Polygon, kind="lshape"):
-    """The L-shaped silo (0, size)² minus its upper-right quarter [size/2, size]²."""
+    """The L-shaped silo (0, size)² minus its upper-right quarter [size/2, size]².
+
+    Its walls, counter-clockwise from the origin: ``bottom``, ``right``, ``notch_bottom``
+    and ``notch_left`` (the two walls of the removed quarter), ``top``, ``left``.
+    """
 
     size: float = 1.0
     vertices: tuple = field(init=False, default=())
@@ -389,9 +479,28 @@ class LShape(Polygon, kind="lshape"):
         object.__setattr__(self, "vertices", verts)
         super().__post_init__()
 
+    def boundary_parts(self):
+        return _polygon_parts(self._verts, LSHAPE_LABELS)
+
+    def wall_lines(self):
+        s = float(self.size)
+        return [np.array([0.0, s / 2, s]), np.array([0.0, s / 2, s])]
+
 
 
 SILO_KINDS = Silo.registry
+
+#: The rectangle's sides, counter-clockwise from the x-axis.
+RECTANGLE_LABELS = ("bottom", "right", "top", "left")
+#: The L-shape's six walls, counter-clockwise from the origin (edges 0 to 5 of its polygon).
+LSHAPE_LABELS = ("bottom", "right", "notch_bottom", "notch_left", "top", "left")
+
+
+def _polygon_parts(vertices, labels):
+    """One straight part per edge, vertex i to vertex i + 1, labelled labels[i]."""
+    vertices = [tuple(map(float, v)) for v in vertices]
+    ends = vertices[1:] + vertices[:1]
+    return tuple(BoundaryPart(label, Segment(a, b)) for label, a, b in zip(labels, vertices, ends))
 
 
 def _rectangle_vertices(lower, upper):
