@@ -1,9 +1,12 @@
-"""Case files: valid ones load, every kind of bad input is refused with a one-line message naming the key."""
+"""Case files: valid ones load, every kind of bad input is refused with a one-line message naming the key;
+each discretisation of the case's h covers the silo's own area."""
 
+import numpy as np
 import pytest
 
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
+from siloheap.discretisations.mesh import mesh_silo
 from siloheap.problem.case import load_case
 
 from .conftest import TABLE_CASE
@@ -122,3 +125,50 @@ def test_the_grid_checks_its_own_h(write_case, h, reason):
     case = load_case(write_case(TABLE_CASE.replace("h = 0.025", f"h = {h}")))
     with pytest.raises(sh.CaseError, match=rf"^grid\.h: {reason}"):
         Grid(case.silo, case.h)
+
+
+@pytest.mark.parametrize("h", [0.02, 0.04, 0.05, 0.1])
+def test_every_discretisation_covers_the_lshape(h):
+    """|Ω| = 3/4 for the unit L-shape (0, 1)² minus [1/2, 1]². The grid's control volumes — whole cells
+    whose faces are the walls, the notch's included — and the mesh's triangles (the Courant triangulation
+    where the notch lies on lines of spacing h, Triangle's mesh of the polygon where it does not) add up to
+    it to round-off. An h that does not divide the notch's 1/2 (h = 0.04) is refused by the grid, naming
+    grid.h (its full cells would end h/2 beyond or short of the notch's walls)."""
+    silo = sh.LShape(1.0)
+    assert mesh_silo(silo, h).area == pytest.approx(0.75, rel=1e-12)
+    if round(0.5 / h) * h != pytest.approx(0.5, rel=1e-12):
+        with pytest.raises(sh.CaseError, match=r"^grid\.h: must divide the distance 0\.5 .* every wall must be"):
+            Grid(silo, h)
+        return
+    grid = Grid(silo, h)
+    assert grid.layout == "cell" and grid.area == pytest.approx(0.75, rel=1e-12)
+    assert np.all(grid.volume[grid.mask] == pytest.approx(h * h, rel=1e-12))
+
+
+@pytest.mark.parametrize("h", [0.02, 0.05, 0.1])
+def test_the_rectangle_grid_and_mesh_cover_it(h):
+    """|Ω| = 1 × 0.5: half cells on the walls and quarter cells in the corners make it exactly, and so
+    does the Courant triangulation on the same nodes."""
+    silo = sh.Rectangle((1.0, 0.5))
+    grid = Grid(silo, h)
+    assert grid.layout == "vertex" and grid.area == pytest.approx(0.5, rel=1e-12)
+    mesh = mesh_silo(silo, h, grid)
+    assert mesh.area == pytest.approx(0.5, rel=1e-12)
+    np.testing.assert_array_equal(mesh.points, grid.points)
+
+
+@pytest.mark.parametrize("h", [0.1, 0.05])
+@pytest.mark.parametrize("discretisation", ["grid", "mesh"])
+def test_lshape_evolution_pours_into_the_silo_and_has_the_similarity_c(h, discretisation):
+    """A box and a uniform rain on the unit L-shape: every integral is exact on both discretisations, so
+    the evolution's c is the similarity's, c = ∫f/|Ω| = (0.2·0.2·1 + 0.75·0.05)/0.75, to round-off, and the
+    mass Σ|C_i|(u + v) equals the poured mass to round-off."""
+    source = [sh.Box([0.2, 0.1], [0.4, 0.3], 1.0), sh.Uniform(0.05)]
+    options = sh.EvolutionOptions(discretisation=discretisation)
+    case = sh.Case(silo=sh.LShape(1.0), source=source, h=h, evolution=options)
+    c = (0.04 + 0.0375) / 0.75
+    run = sh.evolve(case)
+    assert run.converged
+    assert run.c == pytest.approx(c, rel=1e-12)
+    assert sh.similarity(case, "fe").c == pytest.approx(c, rel=1e-12)
+    assert run.mass == pytest.approx(run.poured, rel=1e-12)

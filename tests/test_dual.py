@@ -237,3 +237,21 @@ def test_bad_input_is_refused():
         DualMesh(points[:3], [[0, 1, 2], [0, 1, 1]])
     with pytest.raises(CaseError, match="does not exist"):
         DualMesh(points[:3], [[0, 1, 3]])
+
+
+def test_boundary_faces_close_the_wall_cells(triangle_mesh):
+    """∮_{∂C_i} n = 0 (the divergence theorem for a constant field): the faces' integrated normals
+    ν_ij and, along ∂Ω_h, half of each boundary edge kept by the dual mesh, |e| n_e / 2, add up to zero
+    at every node; the boundary edges are the wall edges, each with a label of the silo's parts."""
+    mesh, dual = triangle_mesh
+    faces = dual.boundary
+    np.testing.assert_array_equal(faces.edge, np.flatnonzero(dual.wall_edge))
+    np.testing.assert_allclose(np.linalg.norm(faces.normal, axis=1), 1.0, rtol=ROUNDOFF)
+    out = np.zeros((dual.n_nodes, 2))
+    np.add.at(out, dual.edges[:, 0], dual.face_normal)
+    np.add.at(out, dual.edges[:, 1], -dual.face_normal)
+    half = 0.5 * faces.length[:, None] * faces.normal
+    np.add.at(out, faces.nodes[:, 0], half)
+    np.add.at(out, faces.nodes[:, 1], half)
+    np.testing.assert_allclose(out, 0.0, atol=ROUNDOFF * np.abs(dual.face_normal).max())
+    assert faces.parts == mesh.boundary.parts and set(faces.label) == set(range(len(faces.parts)))

@@ -13,7 +13,9 @@ area each — so that
 with φ_i the P1 hat function. The control volumes of the wall nodes are clipped by
 the mesh boundary: the walls of the silo are the walls of the cells, and nothing
 crosses them. The face between neighbours i and j is the two segments
-midpoint–centroid of the triangles next to the edge ij (one on a wall).
+midpoint–centroid of the triangles next to the edge ij (one on a wall). The boundary
+edges are kept, each with the part of the silo's boundary it lies on
+(:class:`DualFaces`): the half of a boundary edge next to node i is C_i's face on ∂Ω_h.
 
 Fluxes through a face are two-point fluxes with the P1 ("cotangent")
 transmissibility
@@ -46,8 +48,9 @@ Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
 import numpy as np
 
 from ..errors import CaseError
+from .boundary import UNLABELLED, BoundaryFaces
 
-__all__ = ["DualMesh", "DEGENERATE_TOL", "NEGATIVE_POLICIES", "MERGE_ANGLE_MARGIN"]
+__all__ = ["DualMesh", "DualFaces", "DEGENERATE_TOL", "NEGATIVE_POLICIES", "MERGE_ANGLE_MARGIN"]
 
 #: |T_ij| at or below this is T_ij = 0 (the two opposite angles add up to π: four
 #: nodes on a circle). T is a sum of cotangents, so the threshold is absolute; its
@@ -81,6 +84,9 @@ class DualMesh:
         Edges with T_ij < −:data:`DEGENERATE_TOL` (non-Delaunay): raise a
         :class:`~siloheap.errors.CaseError` naming their number and the worst one
         (default), or set their T to 0 (:attr:`clipped` lists them).
+    boundary : siloheap.discretisations.mesh.MeshBoundary, optional
+        The labelled boundary edges of the triangulation (a mesh of a silo has them);
+        without it every boundary edge belongs to one unnamed wall.
 
     Attributes
     ----------
@@ -107,6 +113,8 @@ class DualMesh:
     wall_edge : ndarray of bool, shape (E,)
         Edges with one adjacent triangle (on a wall).
     wall_node : ndarray of bool, shape (n,)
+    boundary : DualFaces
+        The boundary edges with their labels, normals and lengths.
     degenerate : ndarray of bool, shape (E,)
         Edges with |T_ij| ≤ :data:`DEGENERATE_TOL` (four nodes on a circle), set to T = 0.
     clipped : ndarray of int, shape (k,)
@@ -138,7 +146,7 @@ class DualMesh:
     docs/mesh-evolution.md.
     """
 
-    def __init__(self, points, cells, negative="raise"):
+    def __init__(self, points, cells, negative="raise", boundary=None):
         if negative not in NEGATIVE_POLICIES:
             raise CaseError("mesh.negative", f"must be one of {', '.join(NEGATIVE_POLICIES)} (got {negative!r})")
         points = np.ascontiguousarray(points, dtype=float)
@@ -163,13 +171,16 @@ class DualMesh:
         self.inv_volume = 1.0 / self.volume
         self.area = float(self.cell_area.sum())
         self._build_edges(negative)
+        self.boundary = DualFaces(self, boundary)
+        del self._wall_opposite
         self._build_slots()
 
     @classmethod
     def from_mesh(cls, mesh, negative="raise"):
-        """From a triangle mesh: ``mesh.points`` (n, 2) and ``mesh.cells`` (m, 3), or scikit-fem's ``p``, ``t``."""
+        """From a triangle mesh: ``mesh.points`` (n, 2) and ``mesh.cells`` (m, 3) (and its
+        ``boundary``, where it has one), or scikit-fem's ``p``, ``t``."""
         if hasattr(mesh, "cells"):
-            return cls(mesh.points, mesh.cells, negative=negative)
+            return cls(mesh.points, mesh.cells, negative=negative, boundary=getattr(mesh, "boundary", None))
         return cls(mesh.p.T, mesh.t.T, negative=negative)
 
     @property
@@ -218,6 +229,9 @@ class DualMesh:
         )
         self.edge_length = np.linalg.norm(p[self.edges[:, 1]] - p[self.edges[:, 0]], axis=1)
         self.wall_edge = count == 1
+        opposite = np.zeros(len(unique), dtype=np.int64)
+        opposite[inverse] = cells.ravel()  # the vertex opposite each edge (the only one on a wall)
+        self._wall_opposite = opposite[self.wall_edge]
         self.wall_node = np.zeros(n, dtype=bool)
         self.wall_node[self.edges[self.wall_edge].ravel()] = True
         self.degenerate = np.abs(trans) <= DEGENERATE_TOL
@@ -315,3 +329,56 @@ class DualMesh:
             ending[ray] = -1
             angle[ray] = np.nan
             absorbable[ray] = False
+
+
+class DualFaces(BoundaryFaces):
+    """The boundary edges of a triangulation, each with the part of the silo's boundary it lies on.
+
+    Edge k (nodes i, j) bounds the control volumes C_i and C_j on ∂Ω_h, each along half
+    its length. Ordered as the wall edges in :attr:`DualMesh.edges`.
+
+    Parameters
+    ----------
+    dual : DualMesh
+        Its edges built.
+    boundary : siloheap.discretisations.mesh.MeshBoundary or None
+        The labelled boundary facets; None labels every edge with one unnamed wall.
+
+    Attributes
+    ----------
+    edge : ndarray of int, shape (k,)
+        The edge (row of :attr:`DualMesh.edges`).
+    nodes : ndarray of int, shape (k, 2)
+        Its two nodes, i < j.
+    parts, label, midpoint, length, normal
+        See :class:`~siloheap.discretisations.boundary.BoundaryFaces`; ``length`` is
+        the edge's, ``normal`` points out of the mesh.
+    """
+
+    def __init__(self, dual, boundary):
+        self.edge = np.flatnonzero(dual.wall_edge)
+        self.nodes = dual.edges[self.edge]
+        p = dual.points
+        a, b = p[self.nodes[:, 0]], p[self.nodes[:, 1]]
+        tangent = b - a
+        length = np.linalg.norm(tangent, axis=1)
+        normal = np.column_stack([tangent[:, 1], -tangent[:, 0]]) / length[:, None]
+        inward = np.einsum("kd,kd->k", normal, p[dual._wall_opposite] - a) > 0
+        normal[inward] *= -1.0
+        if boundary is None:
+            parts, label = (UNLABELLED,), np.zeros(len(self.edge), dtype=np.int64)
+        else:
+            n = dual.n_nodes
+            facets = np.sort(boundary.facets, axis=1)
+            keys = facets[:, 0] * n + facets[:, 1]
+            order = np.argsort(keys)
+            wanted = self.nodes[:, 0] * n + self.nodes[:, 1]
+            at = np.minimum(np.searchsorted(keys[order], wanted), len(keys) - 1)
+            found = keys[order][at] == wanted
+            if len(keys) != len(wanted) or not found.all():
+                raise CaseError(
+                    "mesh",
+                    f"the labelled boundary ({len(keys)} edges) is not the triangulation's ({len(wanted)} edges)",
+                )
+            parts, label = boundary.parts, boundary.label[order][at]
+        super().__init__(parts, label, 0.5 * (a + b), length, normal)

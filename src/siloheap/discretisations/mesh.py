@@ -1,20 +1,37 @@
-"""Triangulations of silo cross-sections: the mesh of the finite elements.
+"""Triangulations of silo cross-sections: the mesh of the finite elements, with its labelled boundary.
 
 * an interval: the nodes of the finite-difference grid (so both methods share nodes);
-* a silo whose walls lie on grid lines (rectangle, L-shape): the Courant
-  triangulation of the grid cells inside it — every grid square cut by its
-  south-west to north-east diagonal — on the same nodes, in the same order, as the
-  finite-difference grid (docs/method.md §6);
-* any other silo (disk, ellipse, annulus, polygon): a quality Delaunay mesh by
-  Shewchuk's Triangle with wall vertices at most h apart and a mean edge of about h.
-  A curved wall becomes the inscribed polygon Ω_h.
+* a silo whose walls lie on grid lines (rectangle, L-shape), when every wall lies on
+  a line of the node lattice ``lower + h·i``: the Courant triangulation of the lattice
+  squares inside it — every square cut by its south-west to north-east diagonal —
+  which covers Ω exactly; on a rectangle its nodes are those of the finite-difference
+  grid, in the same order (docs/method.md §6);
+* any other silo (disk, ellipse, annulus, polygon, an L-shape whose inner walls miss
+  the lattice): a quality Delaunay mesh by Shewchuk's Triangle with wall vertices at
+  most h apart and a mean edge of about h. A curved wall becomes the inscribed
+  polygon Ω_h.
+
+Every mesh of a silo keeps its boundary facets (edges in 2D, end nodes in 1D) with the
+label of the part of the silo's boundary each lies on (:class:`MeshBoundary`);
+Triangle carries the labels as its segment markers.
 """
 
 import numpy as np
 
 from ..errors import CaseError
+from ..problem.boundary import ON_BOUNDARY_RTOL, nearest_part
+from .grid import DIVIDE_RTOL, lattice_axes
 
-__all__ = ["Mesh", "mesh_silo", "courant_triangulation", "courant_cells", "MIN_ANGLE", "AREA_FACTOR"]
+__all__ = [
+    "Mesh",
+    "MeshBoundary",
+    "mesh_silo",
+    "courant_triangulation",
+    "courant_cells",
+    "boundary_facets",
+    "MIN_ANGLE",
+    "AREA_FACTOR",
+]
 
 #: Smallest angle, in degrees, Triangle is asked to keep.
 MIN_ANGLE = 30.0
@@ -35,18 +52,22 @@ class Mesh:
     ----------
     points : ndarray, shape (n, d)
     cells : ndarray of int, shape (m, d + 1)
+    boundary : MeshBoundary, optional
+        The labelled boundary facets (meshes of a silo have them).
 
     Attributes
     ----------
+    boundary : MeshBoundary or None
     measure : ndarray, shape (m,)
         Length or area of each cell.
     grads : ndarray, shape (m, d + 1, d)
         Gradients of the barycentric coordinates (the P1 basis) on each cell.
     """
 
-    def __init__(self, points, cells):
+    def __init__(self, points, cells, boundary=None):
         self.points = np.asarray(points, dtype=float)
         self.cells = np.asarray(cells, dtype=np.int64)
+        self.boundary = boundary
         self.n = len(self.points)
         d = self.points.shape[1]
         x = self.points[self.cells]
@@ -185,6 +206,59 @@ class Mesh:
         return sp.csr_matrix((np.concatenate([edge, edge, diagonal]), (rows, cols)), shape=(self.n, self.n))
 
 
+class MeshBoundary:
+    """The boundary facets of a mesh of a silo, each labelled with the part of ∂Ω it lies on.
+
+    Parameters
+    ----------
+    parts : tuple of siloheap.problem.boundary.BoundaryPart
+        The silo's :meth:`~siloheap.problem.domains.Silo.boundary_parts`.
+    facets : ndarray of int, shape (k, d)
+        Nodes of each boundary facet: the two ends of an edge in 2D, the node in 1D.
+    label : ndarray of int, shape (k,)
+        Position of each facet's part in ``parts``.
+    """
+
+    def __init__(self, parts, facets, label):
+        self.parts = tuple(parts)
+        self.facets = np.asarray(facets, dtype=np.int64)
+        self.label = np.asarray(label, dtype=np.int64)
+
+    def __len__(self):
+        return len(self.label)
+
+
+def boundary_facets(cells):
+    """The facets of a simplicial mesh that belong to one cell only: its boundary.
+
+    Parameters
+    ----------
+    cells : ndarray of int, shape (m, d + 1)
+
+    Returns
+    -------
+    ndarray of int, shape (k, d)
+        Sorted node indices of each boundary facet (edges in 2D, nodes in 1D).
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    nv = cells.shape[1]
+    faces = np.sort(np.concatenate([np.delete(cells, a, axis=1) for a in range(nv)]), axis=1)
+    n = int(cells.max()) + 1
+    key = faces[:, 0] * n + faces[:, -1]  # a facet has one node in 1D, two in 2D
+    unique, count = np.unique(key, return_counts=True)
+    return np.column_stack([unique // n, unique % n])[count == 1][:, -faces.shape[1]:]
+
+
+def _labelled(silo, points, facets, tol):
+    """A MeshBoundary whose facets get the silo's part nearest to their midpoints (within tol)."""
+    parts = silo.boundary_parts()
+    label, distance = nearest_part(parts, points[facets].mean(axis=1))
+    if len(distance) and distance.max() > tol:
+        worst = int(np.argmax(distance))
+        raise CaseError("mesh", f"a boundary edge at {points[facets[worst]].mean(axis=0).tolist()} lies on no wall")
+    return MeshBoundary(parts, facets, label)
+
+
 def mesh_silo(silo, h, grid=None):
     """A P1 mesh of the silo with size about h.
 
@@ -193,11 +267,13 @@ def mesh_silo(silo, h, grid=None):
     silo : siloheap.domains.Silo
     h : float
     grid : siloheap.discretisations.grid.Grid, optional
-        The evolution's grid of the same h, reused for the grid-aligned meshes.
+        The evolution's grid of the same h, reused for the grid-aligned meshes
+        when its nodes are the lattice (its vertex layout).
 
     Returns
     -------
     Mesh
+        With its :class:`MeshBoundary`.
     """
     from .. import schema
 
@@ -208,16 +284,42 @@ def mesh_silo(silo, h, grid=None):
     nodes = silo.area / h if silo.dim == 1 else 2 * silo.area / (np.sqrt(3) * h * h)
     memory.check(nodes, memory.MESH_BYTES_PER_NODE, "the mesh")
     if silo.dim == 1 or silo.grid_aligned:
-        if grid is None:
-            from .grid import Grid
-
-            grid = Grid(silo, h)
+        if grid is not None and grid.layout == "vertex":
+            axes = grid.axes
+        else:
+            axes = lattice_axes(silo, h)
         if silo.dim == 1:
-            x = grid.axes[0]
+            x = axes[0]
             n = len(x)
-            return Mesh(x[:, None].copy(), np.column_stack([np.arange(n - 1), np.arange(1, n)]))
-        return Mesh(*courant_triangulation(grid))
+            facets = np.array([[0], [n - 1]])
+            boundary = MeshBoundary(silo.boundary_parts(), facets, [0, 1])
+            return Mesh(x[:, None].copy(), np.column_stack([np.arange(n - 1), np.arange(1, n)]), boundary)
+        if _on_lattice(silo, axes):
+            points, index, shape = _lattice_nodes(silo, axes)
+            cells = courant_cells(shape, index)
+            tol = silo.diameter * ON_BOUNDARY_RTOL
+            return Mesh(points, cells, _labelled(silo, points, boundary_facets(cells), tol))
     return _triangle_mesh(silo, h)
+
+
+def _on_lattice(silo, axes):
+    """Whether every wall line of a grid-aligned silo is a line of the lattice ``axes``."""
+    for x, lines in zip(axes, silo.wall_lines()):
+        h = x[1] - x[0]
+        for line in lines:
+            at = (line - x[0]) / h
+            m = int(round(at))
+            if abs(at - m) > DIVIDE_RTOL * max(1.0, at) or not 0 <= m < len(x):
+                return False
+    return True
+
+
+def _lattice_nodes(silo, axes):
+    """The lattice nodes in the closed silo: points (n, 2), their flat indices, the lattice shape."""
+    X, Y = np.meshgrid(axes[0], axes[1])
+    nodes = np.column_stack([X.ravel(), Y.ravel()])
+    index = np.flatnonzero(silo.contains(nodes))
+    return nodes[index], index, (len(axes[1]), len(axes[0]))
 
 
 def courant_triangulation(grid):
@@ -258,6 +360,7 @@ def courant_cells(shape, index):
 
 
 def _triangle_mesh(silo, h):
+    """Triangle's quality mesh; each wall segment carries its part's position + 1 as marker."""
     import triangle
 
     loops = silo.boundary_loops(h)
@@ -269,10 +372,16 @@ def _triangle_mesh(silo, h):
         segments.append(np.column_stack([idx, np.roll(idx, -1)]))
         start += k
     geometry = {"vertices": np.concatenate(vertices), "segments": np.concatenate(segments)}
+    parts = silo.boundary_parts()
+    # A chord of a curved wall lies within h of it (its sagitta is about h²/8 over the radius).
+    label, _ = nearest_part(parts, geometry["vertices"][geometry["segments"]].mean(axis=1))
+    # Markers from 1: Triangle gives marker 1 to unmarked boundary segments, 0 to interior edges.
+    geometry["segment_markers"] = (label + 1).astype(np.int32)
     holes = silo.hole_points()
     if len(holes):
         geometry["holes"] = holes
     max_area = AREA_FACTOR * np.sqrt(3.0) / 4.0 * h * h
     # Fixed-point notation: Triangle would read the "e" of 1e-05 as its -e switch.
     out = triangle.triangulate(geometry, f"pq{MIN_ANGLE:g}a{max_area:.17f}Q")
-    return Mesh(out["vertices"], out["triangles"].astype(np.int64))
+    boundary = MeshBoundary(parts, np.sort(out["segments"], axis=1), out["segment_markers"].ravel() - 1)
+    return Mesh(out["vertices"], out["triangles"].astype(np.int64), boundary)

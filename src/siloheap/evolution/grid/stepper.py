@@ -23,6 +23,8 @@ __all__ = ["GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
 BLOCK_WORK = 2**20
 #: The most steps in a block (a 1D grid of 1000 nodes would take a thousand).
 BLOCK_MAX = 256
+#: The boundary kinds the grid kernel implements: walls (no flux across a face).
+BOUNDARY_KINDS = ("wall",)
 
 
 class GridSources:
@@ -111,6 +113,7 @@ class GridStepper(Stepper):
         from . import kernels
 
         self.grid = g = Grid(case.silo, case.h)
+        g.boundary.require(BOUNDARY_KINDS, "the grid evolution")
         self.material = mat = case.material
         self.sources = GridSources(g, case.source)
         if self.sources.static_total <= 0 and not self.sources.dynamic:

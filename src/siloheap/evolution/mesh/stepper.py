@@ -40,6 +40,8 @@ from ..stepper import Stepper
 __all__ = ["MeshStepper", "MeshSources", "StepStats", "BACKENDS"]
 
 BACKENDS = ("numba", "numpy")
+#: The boundary kinds the mesh kernel implements: walls (no flux across a boundary edge).
+BOUNDARY_KINDS = ("wall",)
 
 
 def _reach(mesh, term):
@@ -201,6 +203,7 @@ class MeshStepper(Stepper):
         self.material = Material() if material is None else material
         self.mesh = mesh
         self.dual = DualMesh.from_mesh(mesh, negative=negative)
+        self.dual.boundary.require(BOUNDARY_KINDS, "the mesh evolution")
         self.sources = MeshSources(mesh, silo, source, self.dual.volume)
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the mesh")
