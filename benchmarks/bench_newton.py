@@ -118,7 +118,7 @@ ACCURACY_H = (0.05, 0.025, 0.0125)
 def accuracy():
     import siloheap as sh
     from siloheap.discretisations.mesh import mesh_silo
-    from siloheap.solutions import true as newton
+    from siloheap.solutions import residuals, true as newton
     from siloheap.solutions.paper import solve_similarity
 
     print("| silo | h | nodes | ‖ΔU‖∞ (min 0) | ‖ΔU‖∞ (mean 0) | ‖ΔV‖∞ (cells) | ‖ΔV‖₁/|Ω| | paper exchange max / mean "
@@ -127,7 +127,7 @@ def accuracy():
     orders = []
     for name, (kind, args), centre in ACCURACY_CASES:
         silo = getattr(sh, kind)(*args)
-        tests = newton.SmoothTests(silo)
+        tests = residuals.SmoothTests(silo)
         res_t, res_p = [], []
         for h in ACCURACY_H:
             case = sh.Case(silo=silo, source=[sh.Ball(list(centre), 0.15, 2.0)], h=h)
@@ -139,8 +139,8 @@ def accuracy():
             dU_mean = dU - ones @ dU / ones.sum()
             dV = true.V_cells - paper.V_cells
             ex = true.meta["residuals"]["paper_exchange"]
-            rt = newton.smooth_residual(mesh, true.U, case.source, case.material, tests)
-            rp = newton.smooth_residual(mesh, paper.U, case.source, case.material, tests)
+            rt = residuals.smooth_residual(mesh, true.U, case.source, case.material, tests)
+            rp = residuals.smooth_residual(mesh, paper.U, case.source, case.material, tests)
             res_t.append(rt)
             res_p.append(rp)
             info = true.meta["newton"]

@@ -11,7 +11,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.discretisations.mesh import Mesh, mesh_silo
-from siloheap.solutions import true as newton
+from siloheap.solutions import residuals, true as newton
 from siloheap.solutions.exact import similarity_1d, similarity_radial
 from siloheap.solutions.paper import solve_similarity
 
@@ -166,7 +166,7 @@ def test_the_true_solution_solves_the_continuous_equation_and_the_paper_does_not
     for the paper's u_h it stays at 0.14, 0.02, 0.054, 0.10: its U solves another equation, as
     its V misses the exchange relation by O(1)."""
     silo, centre, hs = SHAPES[name]
-    tests = newton.SmoothTests(silo)
+    tests = residuals.SmoothTests(silo)
     res_true, res_paper = [], []
     for h in hs:
         case = sh.Case(silo=silo, source=[sh.Ball(centre, 0.15, 2.0)], h=h)
@@ -174,8 +174,8 @@ def test_the_true_solution_solves_the_continuous_equation_and_the_paper_does_not
         paper = solve_similarity(case, mesh=mesh)
         load = case.source.load(mesh, case.silo)
         U, _ = newton.minimise(mesh, load, paper.c, case.material, paper.U)  # as solve_true_similarity does
-        res_true.append(newton.smooth_residual(mesh, U, case.source, case.material, tests))
-        res_paper.append(newton.smooth_residual(mesh, paper.U, case.source, case.material, tests))
+        res_true.append(residuals.smooth_residual(mesh, U, case.source, case.material, tests))
+        res_paper.append(residuals.smooth_residual(mesh, paper.U, case.source, case.material, tests))
     assert _fitted_order(hs, res_true) > 1.5
     # Order ≥ 1 would take the paper's residual from its value at the coarsest h to a quarter
     # of it; measured ratios 0.87 (annulus), 0.87, 1.03, 1.00.
