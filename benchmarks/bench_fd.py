@@ -40,7 +40,7 @@ import numba
 import numpy as np
 
 import siloheap as sh
-from siloheap.evolution.grid import kernels
+from siloheap.evolution.grid import kernels, scheme
 from siloheap.threads import ThreadPolicy
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
@@ -204,7 +204,7 @@ def measure(n, seconds, numpy_twin=False):
     out["auto threads"] = stepper.policy.threads
     out["probes"] = stepper.policy.probes - probes
     if numpy_twin:
-        out["numpy"] = best_rate(lambda: kernels.step_numpy(*args), nodes, seconds)
+        out["numpy"] = best_rate(lambda: scheme.step_numpy(*args), nodes, seconds)
     return out
 
 

@@ -6,7 +6,7 @@ import pytest
 
 import siloheap as sh
 from siloheap.errors import CaseError
-from siloheap.stability import semidiscrete as st
+from siloheap.stability import analysis as st
 from siloheap.stability.continuum import continuum_stability, operator
 
 

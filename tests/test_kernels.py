@@ -4,7 +4,7 @@ serial and parallel, with the open spans given or computed; the spans are what t
 import numpy as np
 import pytest
 
-from siloheap.evolution.grid import kernels
+from siloheap.evolution.grid import kernels, scheme
 
 ROUNDOFF = 1e-12
 
@@ -38,7 +38,7 @@ def _random_state(shape, seed, masked):
 def test_numba_equals_numpy(shape, masked, transport, slope):
     u, v, f, mask, iex, iey = _random_state(shape, seed=sum(shape) + 7 * transport + slope, masked=masked)
     outs = []
-    for step in (kernels.step_numpy, kernels.numba_step(shape)):
+    for step in (scheme.step_numpy, kernels.numba_step(shape)):
         u_out, v_out = np.full(shape, np.nan), np.full(shape, np.nan)
         stats = np.full((shape[0] + 1, kernels.N_STATS), np.nan)
         params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, slope)
@@ -103,7 +103,7 @@ def test_serial_and_parallel_with_spans_equal_numpy(shape, kind, transport):
     params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, 0)
     outs = []
     runs = (
-        kernels.step_numpy,
+        scheme.step_numpy,
         lambda *a: kernels.step_serial(*a, kernels.open_spans(mask)),
         lambda *a: kernels.step_parallel(2, *a, kernels.open_spans(mask)),
     )
@@ -130,7 +130,7 @@ def test_non_finite_values_are_reported():
         bad = {"u": u.copy(), "v": v.copy(), "f": f.copy()}
         name = "u" if array is u else "v" if array is v else "f"
         bad[name][j, i] = value
-        for step in (kernels.step_numpy, kernels.numba_step(shape)):
+        for step in (scheme.step_numpy, kernels.numba_step(shape)):
             stats = np.empty((shape[0] + 1, kernels.N_STATS))
             step(bad["u"], bad["v"], bad["f"], mask, iex, iey, params, np.empty(shape), np.empty(shape), stats)
             assert stats[-1, kernels.NOT_FINITE] == 1.0 and stats[j, kernels.NOT_FINITE] == 1.0
@@ -150,7 +150,7 @@ def test_non_finite_values_beside_walls_are_reported():
     nodes = np.argwhere(beside_wall)
     params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3)
     runs = (
-        kernels.step_numpy,
+        scheme.step_numpy,
         lambda *a: kernels.step_serial(*a, spans),
         lambda *a: kernels.step_parallel(2, *a, spans),
     )

@@ -14,7 +14,7 @@ import siloheap as sh
 from siloheap.discretisations.dual import DualMesh
 from siloheap.discretisations.grid import Grid
 from siloheap.discretisations.mesh import courant_triangulation, mesh_silo
-from siloheap.evolution.grid import kernels
+from siloheap.evolution.grid import kernels, scheme
 from siloheap.evolution.mesh import kernels as mesh_kernels
 from siloheap.solutions.exact import similarity_radial
 from siloheap.evolution.mesh.kernels import DualArrays, StepStats
@@ -139,14 +139,14 @@ def test_a_non_finite_value_is_reported():
 
 
 def _cartesian_and_mesh_steps(grid, dual, u, v, f, dt, volume):
-    """One Cartesian step (kernels.step_numpy, conservative Godunov) and one mesh step, as node arrays."""
+    """One Cartesian step (scheme.step_numpy, conservative Godunov) and one mesh step, as node arrays."""
     shape = grid.shape
     params = kernels.step_parameters(1 / grid.h, 1 / grid.h, 0.9, 1.3, 0.7, dt)
     cu, cv = np.empty(shape), np.empty(shape)
     cstats = np.empty((shape[0] + 1, kernels.N_STATS))
     inv_ext = [1.0 / e for e in grid.extents]
     mask = grid.mask.astype(np.uint8)
-    kernels.step_numpy(
+    scheme.step_numpy(
         u.reshape(shape), v.reshape(shape), f.reshape(shape), mask, inv_ext[0], inv_ext[1], params, cu, cv, cstats
     )
     arrays = DualArrays.from_dual(dual)._replace(volume=volume, inv_volume=1.0 / volume)

@@ -1,4 +1,5 @@
-"""Linear stability of the discrete similarity state (siloheap.stability.semidiscrete).
+"""Linear stability of the discrete similarity state (siloheap.stability; the rate and its Jacobian:
+siloheap.evolution.grid.scheme).
 
 The semi-discrete system is d(u, v)/dt = R(u, v), R_u = e(u)v, R_v = G(u, v) + f − e(u)v,
 e = γ(α − |Du|) (docs/stability.md). The similarity state solves R(U, V) = (c, 0)
@@ -16,7 +17,10 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.stability import semidiscrete as st
+from siloheap.evolution.grid.scheme import TIES, SemiDiscrete
+from siloheap.stability.analysis import stability
+from siloheap.stability.scan import scan
+from siloheap.stability.state import similarity_state
 
 BOX_1D = (0.4, 0.6)
 
@@ -36,18 +40,18 @@ def disk_case(h, intensity=1.0):
 @pytest.fixture(scope="module")
 def state_1d():
     """The 1D box's similarity state at h = 0.02 (c = 0.2 for intensity 1)."""
-    return st.similarity_state(box_case(0.02))
+    return similarity_state(box_case(0.02))
 
 
 def _kernel_rate(semi, u, v, dt):
     """(one kernel step − state)/Δt: the kernel's reading of R."""
-    from siloheap.evolution.grid import kernels
+    from siloheap.evolution.grid import kernels, scheme
 
     g = semi.grid
     u_out, v_out = np.empty_like(u), np.empty_like(v)
     stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
     params = kernels.step_parameters(1 / g.h, 1 / g.h, semi.alpha, semi.beta, semi.gamma, dt)
-    kernels.step_numpy(u, v, semi.f, g.mask, 1 / g.extents[0], 1 / g.extents[1], params, u_out, v_out, stats)
+    scheme.step_numpy(u, v, semi.f, g.mask, 1 / g.extents[0], 1 / g.extents[1], params, u_out, v_out, stats)
     return (u_out - u) / dt, (v_out - v) / dt
 
 
@@ -60,7 +64,7 @@ def test_rate_is_the_kernel_step_as_dt_goes_to_zero(case):
     Δt (fitted log-log slope 1) and be below 1e-3 relative at Δt = 1e-5 (measured
     1.5e-4 relative on these states).
     """
-    semi = st.SemiDiscrete.from_case(case)
+    semi = SemiDiscrete.from_case(case)
     rng = np.random.default_rng(1)
     u = rng.random(semi.grid.shape) * semi.grid.mask
     v = rng.random(semi.grid.shape) * semi.grid.mask
@@ -84,7 +88,7 @@ def test_jacobian_matches_central_differences_of_the_rate(case):
     central difference with ε = 1e-7 is accurate to ~ε²·R''' + round-off/ε ≈ 1e-7
     relative to the largest entry (measured 7e-10 relative).
     """
-    semi = st.SemiDiscrete.from_case(case)
+    semi = SemiDiscrete.from_case(case)
     rng = np.random.default_rng(2)
     x = np.concatenate([rng.random(semi.n), rng.random(semi.n)])
     J = semi.jacobian(x).toarray()
@@ -121,8 +125,8 @@ def test_similarity_state_is_scale_free():
     at round-off.
     """
     case = box_case(0.02)
-    a = st.similarity_state(case, c_reference=0.01)
-    b = st.similarity_state(case, c_reference=0.04)
+    a = similarity_state(case, c_reference=0.01)
+    b = similarity_state(case, c_reference=0.04)
     assert a.evolution_t != b.evolution_t
     np.testing.assert_allclose(a.U, b.U, atol=1e-9)
     np.testing.assert_allclose(a.V, b.V, rtol=1e-9)
@@ -136,8 +140,8 @@ def test_similarity_state_from_a_coarser_grid_is_the_same():
     state from its own evolution: the steady equations have one solution (measured
     agreement 1e-15; Newton takes 4 iterations from the interpolated state)."""
     case = square_case(0.05)
-    own = st.similarity_state(case, max_nodes=10**9)
-    chained = st.similarity_state(case, max_nodes=100)
+    own = similarity_state(case, max_nodes=10**9)
+    chained = similarity_state(case, max_nodes=100)
     assert chained.timings["evolution"] == 0.0
     np.testing.assert_allclose(chained.U, own.U, atol=1e-9)
     np.testing.assert_allclose(chained.V, own.V, rtol=1e-9)
@@ -171,7 +175,7 @@ def test_leading_eigenvalue_is_the_growth_of_a_seeded_evolution(state_1d):
     rest of the second mode and the finite sampling of the extrema).
     """
     state = state_1d.at(0.5)
-    result = st.stability(None, modes=3, state=state)
+    result = stability(None, modes=3, state=state)
     assert result.sigma == pytest.approx(0.366, abs=0.002)
     semi = state.semi
     rng = np.random.default_rng(3)
@@ -192,7 +196,7 @@ def test_eigenpairs_are_mass_free_and_exact(state_1d):
     """Each returned (λ, x) satisfies Jx = λx to 1e-10 relative, carries no mass, and
     the translation mode (λ = 0, x = (1, 0)) is absent even at c*, where the leading
     σ is ~0 (its ω = 1.6 there)."""
-    result = st.stability(None, modes=6, state=state_1d.at(0.197))
+    result = stability(None, modes=6, state=state_1d.at(0.197))
     semi = state_1d.semi
     assert result.info["residual"] < 1e-10
     assert abs(result.sigma) < 0.005 and result.omega > 1.0
@@ -213,14 +217,14 @@ def test_krylov_windows_find_the_rightmost_of_the_dense_spectrum():
     (docs/stability.md). Agreement measured 5e-13.
     """
     case = disk_case(1 / 16)
-    state = st.similarity_state(case).at(0.5)
-    result = st.stability(None, modes=8, state=state)
+    state = similarity_state(case).at(0.5)
+    result = stability(None, modes=8, state=state)
     J = state.semi.jacobian(np.concatenate([state.U, state.V])).toarray()
     lam = np.linalg.eigvals(J)
     lam = lam[(np.abs(lam) > 1e-8) & (lam.imag >= -1e-9)]
     lam = np.sort_complex(lam[np.argsort(-lam.real)][:8])
     np.testing.assert_allclose(np.sort_complex(result.eigenvalues), lam, atol=1e-8)
-    real_only = st.stability(None, modes=8, state=state, frequencies=(0.0,))
+    real_only = stability(None, modes=8, state=state, frequencies=(0.0,))
     assert np.abs(np.sort_complex(real_only.eigenvalues) - lam).max() > 0.1
 
 
@@ -231,12 +235,12 @@ def test_tie_rule_does_not_move_eigenvalues_on_a_symmetric_grid():
     eigenvalues of all three rules are the same (measured 4e-12 apart, the dense
     solver's round-off)."""
     case = box_case(0.02)
-    base = st.similarity_state(case).at(0.5)
+    base = similarity_state(case).at(0.5)
     x = np.concatenate([base.U, base.V])
     assert any(np.any(np.abs(minus + plus) < 1e-9) for _, plus, minus in base.semi._differences(base.U))
     spectra = []
-    for tie in st.TIES:
-        semi = st.SemiDiscrete(base.grid, sh.Material(), base.semi.f, tie=tie)
+    for tie in TIES:
+        semi = SemiDiscrete(base.grid, sh.Material(), base.semi.f, tie=tie)
         spectra.append(np.sort_complex(np.linalg.eigvals(semi.jacobian(x).toarray())))
     assert np.abs(spectra[1] - spectra[0]).max() < 1e-8
     assert np.abs(spectra[2] - spectra[0]).max() < 1e-8
@@ -253,7 +257,7 @@ def test_the_papers_intensities_are_stable(case, sigma):
     Measured σ = −0.161 (1D, f = 0.1 on [0.45, 0.55], h = 0.02) and −0.189 (square,
     h = 0.05); required: σ < 0 and within 0.05 of those.
     """
-    result = st.stability(case, modes=1)
+    result = stability(case, modes=1)
     assert result.c < 0.035
     assert result.sigma < 0
     assert result.sigma == pytest.approx(sigma, abs=0.05)
@@ -272,7 +276,7 @@ def test_half_intensity_is_unstable(case, sigma, omega):
     (h = 0.05). Required within 0.01 (the eigen-solver is exact to ~1e-12; the
     tolerance only allows for the reference state's round-off).
     """
-    result = st.stability(case, modes=4, c=0.5)
+    result = stability(case, modes=4, c=0.5)
     assert result.sigma > 0
     assert result.sigma == pytest.approx(sigma, abs=0.01)
     assert result.omega == pytest.approx(omega, abs=0.02)
@@ -288,7 +292,7 @@ def test_scan_finds_the_critical_intensity_of_the_1d_box():
     """σ(c) crosses 0 at c* = 0.188 for the 1D box at h = 0.01 (independently
     measured ≈ 0.19; 0.197 at h = 0.02, 0.184 at h = 0.005): required within 0.005.
     σ(c) increases through the rows (−0.115 at c = 0.1, +0.145 at 0.3)."""
-    out = st.scan(box_case(0.01), cs=[0.1, 0.15, 0.2, 0.25, 0.3], modes=3)
+    out = scan(box_case(0.01), cs=[0.1, 0.15, 0.2, 0.25, 0.3], modes=3)
     assert out["c_star"] == pytest.approx(0.188, abs=0.005)
     sigmas = [row["sigma"] for row in out["rows"]]
     assert np.all(np.diff(sigmas) > 0)
@@ -301,9 +305,9 @@ def test_summaries_are_json_ready(state_1d):
     """The summaries are plain JSON (keys c, sigma, omega; c_star and rows for scans)."""
     import json
 
-    result = st.stability(None, modes=2, state=state_1d)
+    result = stability(None, modes=2, state=state_1d)
     summary = json.loads(json.dumps(result.to_dict()))
     assert {"c", "sigma", "omega"} <= set(summary)
     assert summary["sigma"] == pytest.approx(result.sigma)
-    out = json.loads(json.dumps(st.scan(None, cs=[0.1, 0.3], modes=2, state=state_1d)))
+    out = json.loads(json.dumps(scan(None, cs=[0.1, 0.3], modes=2, state=state_1d)))
     assert {"c_star", "rows"} <= set(out)

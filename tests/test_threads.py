@@ -239,7 +239,8 @@ def test_the_sparse_solvers_run_blas_on_one_thread(solver, monkeypatch):
     from threadpoolctl import threadpool_limits
 
     from siloheap.solutions import paper as fem, true as newton
-    from siloheap.stability import semidiscrete as stability
+    from siloheap import eigen
+    from siloheap.stability import analysis as stability
 
     seen = []
     solve = fem._solve_neumann
@@ -258,7 +259,7 @@ def test_the_sparse_solvers_run_blas_on_one_thread(solver, monkeypatch):
             newton.solve_true_similarity(disk)
         else:
             square = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.2, 1.0)], h=0.125)
-            monkeypatch.setattr(stability.spla, "eigs", _recording(stability.spla.eigs, seen))
+            monkeypatch.setattr(eigen.spla, "eigs", _recording(eigen.spla.eigs, seen))
             stability.stability(square, modes=1, frequencies=[0.0])
         after = _blas_threads()
     assert 2 in before and after == before

@@ -104,3 +104,13 @@ class Stepper(ABC):
     def mass_rate(self, t):
         """Σ |cell| f at time t."""
         raise NotImplementedError
+
+    def linearisation(self, t=0.0):
+        """The scheme's semi-discrete system at the source of time t, for the stability analysis.
+
+        An object with the rate and its Jacobian on the active nodes (``rate_vector(x)``,
+        ``jacobian(x)``, ``null_vectors()``, ``polish(U, V)``: Newton's method for the
+        similarity state), as :class:`siloheap.evolution.grid.scheme.SemiDiscrete`; None
+        where the discretisation or its scheme has no Jacobian (the default).
+        """
+        return None

@@ -220,9 +220,12 @@ class StabilityCheck(Tracker):
     and an antisymmetric unstable mode needs a long time to grow out of 1e-16. The
     state is polished by Newton's method on the scheme's steady equations and the
     rightmost eigenvalue of the linearised scheme near the real axis is computed
-    (:func:`siloheap.stability.semidiscrete.stability`, one window); if it has σ > 0 the run ends as
-    ``"unstable"``, not ``"similarity"``. Only the Cartesian grid's default scheme
-    (conservative, Godunov) on up to ``STABILITY_CHECK_MAX_NODES`` nodes is checked.
+    (:func:`siloheap.eigen.rightmost_eigenvalues`, one window on the real axis, the
+    translation mode removed); if it has σ > 0 the run ends as ``"unstable"``, not
+    ``"similarity"``. The stepper gives the linearisation
+    (:meth:`~siloheap.evolution.stepper.Stepper.linearisation`: today the Cartesian
+    grid's default scheme, conservative and Godunov); runs on up to
+    ``STABILITY_CHECK_MAX_NODES`` nodes are checked.
 
     References
     ----------
@@ -234,13 +237,12 @@ class StabilityCheck(Tracker):
         self.measured = None
         self.summary = {"checked": False}
 
-    def applies(self, evolution):
-        opts = evolution.options
-        return (
-            hasattr(evolution.stepper, "grid")
-            and evolution.stepper.n_active <= self.max_nodes
-            and (opts.scheme, opts.slope) == ("conservative", "godunov")
-        )
+    def linearisation(self, evolution, state):
+        """The stepper's linearisation at the state's time, or None where none is checked."""
+        stepper = evolution.stepper
+        if stepper.n_active > self.max_nodes:
+            return None
+        return stepper.linearisation(state.t)
 
     def horizon(self, evolution, state):
         return ANY_TIME  # it acts on the state the similarity stop marks converged
@@ -248,24 +250,25 @@ class StabilityCheck(Tracker):
     def handle(self, evolution, state):
         if not state.converged or self.summary["checked"]:
             return None
-        if not self.applies(evolution):
+        linear = self.linearisation(evolution, state)
+        if linear is None:
             self.summary = {"checked": False, "reason": "not checked here: use siloheap stability"}
             return None
-        from ..stability.semidiscrete import SemiDiscrete, SimilarityState, newton_similarity, stability
+        from ..eigen import SHIFT_REAL, rightmost_eigenvalues
 
         stepper = evolution.stepper
-        semi = SemiDiscrete.from_case(evolution.case)
         u, v = stepper.to_nodes(state.u), stepper.to_nodes(state.v)
-        U, V, c, residual, iterations = newton_similarity(semi, u - u.min(), v)
-        similar = SimilarityState(semi, U, V, c, residual, c, iterations, state.t, {})
+        U, V, _, _, _ = linear.polish(u - u.min(), v)
         # One shift-invert window on the real axis (measured 0.1–0.6 s where the full scan
         # of windows took 0.6–330 s); ``siloheap stability`` scans the whole axis.
-        result = stability(evolution.case, modes=1, state=similar, frequencies=[0.0])
-        self.summary = {"checked": True, "sigma": result.sigma, "omega": result.omega}
-        if result.sigma > 0:
+        J = linear.jacobian(np.concatenate([U, V]))
+        lam, _, _ = rightmost_eigenvalues(J, 1, null=linear.null_vectors(), shift=SHIFT_REAL, frequencies=[0.0])
+        sigma, omega = float(lam[0].real), float(abs(lam[0].imag))
+        self.summary = {"checked": True, "sigma": sigma, "omega": omega}
+        if sigma > 0:
             state.converged = False
-            period = 2 * np.pi / result.omega if result.omega > 0 else None
-            self.measured = {"growth": result.sigma, "period": period, "source": "eigenvalue"}
+            period = 2 * np.pi / omega if omega > 0 else None
+            self.measured = {"growth": sigma, "period": period, "source": "eigenvalue"}
             return "unstable"
         return None
 

@@ -388,7 +388,9 @@ def cmd_compare(args):
 
 def cmd_stability(args):
     from ..problem.case import load_case
-    from ..stability.semidiscrete import scan, similarity_state, stability
+    from ..stability.analysis import stability
+    from ..stability.scan import scan
+    from ..stability.state import similarity_state
 
     case = load_case(args.case)
     if args.orders is not None and not args.continuum:

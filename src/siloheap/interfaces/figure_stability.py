@@ -1,8 +1,9 @@
 """Figures of the stability analysis: σ(c) with the critical intensity, and unstable modes.
 
-Each function computes what it draws (through :mod:`siloheap.stability.semidiscrete`),
-writes a PNG and the numbers behind it (JSON) into ``out``, and returns the paths
-written; ``quick=True`` uses coarse grids, for tests. α = β = γ = 1 throughout.
+Each function computes what it draws (through :mod:`siloheap.stability.analysis` and
+:mod:`siloheap.stability.scan`), writes a PNG and the numbers behind it (JSON) into
+``out``, and returns the paths written; ``quick=True`` uses coarse grids, for tests.
+α = β = γ = 1 throughout.
 
 References
 ----------
@@ -17,7 +18,9 @@ import numpy as np
 from ..problem.case import Case
 from ..problem.domains import Disk, Interval, Rectangle
 from ..problem.sources import Ball, Box
-from ..stability import semidiscrete as st
+from ..stability.analysis import stability, symmetry_projector
+from ..stability.scan import scan as sigma_scan
+from ..stability.state import similarity_state
 
 __all__ = [
     "figure_sigma_of_c",
@@ -105,7 +108,7 @@ def figure_sigma_of_c(out, quick=False):
     ):
         for h in hs:
             # The quick check takes the real-axis window only (same σ(c) at h = 0.04, 0.02).
-            scan = st.scan(make(h), cs=cs, modes=4, **({"frequencies": [0.0]} if quick else {}))
+            scan = sigma_scan(make(h), cs=cs, modes=4, **({"frequencies": [0.0]} if quick else {}))
             data[key].append(scan)
             c = [row["c"] for row in scan["rows"]]
             sigma = [row["sigma"] for row in scan["rows"]]
@@ -142,8 +145,8 @@ def _quadrupole(state, result_modes=8, omega_max=10.0):
     largest m = 2 content among each class's rightmost."""
     picks = []
     for kind in ("B1", "B2"):
-        res = st.stability(
-            None, modes=result_modes, state=state, omega_max=omega_max, subspace=st.symmetry_projector(state.grid, kind)
+        res = stability(
+            None, modes=result_modes, state=state, omega_max=omega_max, subspace=symmetry_projector(state.grid, kind)
         )
         share = [angular_content(state.grid, mode[0].real, 2) + angular_content(state.grid, mode[0].imag, 2)
                  for mode in res.modes]  # fmt: skip
@@ -157,13 +160,13 @@ def figure_unstable_modes(out, quick=False):
     plotting = _plotting()
     h_square = 0.05 if quick else 0.02
     h_disk = 0.1 if quick else 0.02
-    square = st.similarity_state(square_case(h_square)).at(MODE_C)
-    disk = st.similarity_state(disk_case(h_disk)).at(MODE_C)
-    lead = st.stability(None, modes=4, state=square, omega_max=12.0)
-    corner = st.stability(
-        None, modes=2, state=square, omega_max=16.0, subspace=st.symmetry_projector(square.grid, "A1")
+    square = similarity_state(square_case(h_square)).at(MODE_C)
+    disk = similarity_state(disk_case(h_disk)).at(MODE_C)
+    lead = stability(None, modes=4, state=square, omega_max=12.0)
+    corner = stability(
+        None, modes=2, state=square, omega_max=16.0, subspace=symmetry_projector(square.grid, "A1")
     )
-    disk_lead = st.stability(None, modes=4, state=disk)
+    disk_lead = stability(None, modes=4, state=disk)
     quads = _quadrupole(disk, result_modes=4 if quick else 8)
     panels = [
         (square.grid, lead.eigenvalues[0], lead.modes[0], f"square h = {h_square:g}: leading"),

@@ -38,7 +38,9 @@ other two stability rates, see :func:`stability_rate`), the min, max and sum of 
 growth δu = u^{n+1} − u^n and Σ|cell| δu, the min of v^{n+1}, and whether a new
 value is not finite.
 
-:func:`step_numpy` is the readable reference; :func:`numba_step` returns its compiled
+The scheme's pieces and its update are defined once, in plain numpy, in
+:mod:`siloheap.evolution.grid.scheme`, whose :func:`~siloheap.evolution.grid.scheme.step_numpy`
+is the readable reference of this step; :func:`numba_step` returns its compiled
 twin (parallel over rows on large grids; compiled on first use and cached on disk).
 Both take arrays and scalars only, and write into ``u_out``, ``v_out`` and ``stats``.
 The compiled step works row by row, in loops the compiler vectorises: on a row's open
@@ -76,7 +78,6 @@ __all__ = [
     "StepStats",
     "PARAMS",
     "step_parameters",
-    "step_numpy",
     "numba_step",
     "worth_threads",
     "open_spans",
@@ -181,18 +182,6 @@ def propose_step(t, rate, target, safety, time_tol, dt_min):
     return dt, False
 
 
-def _reduce_rows_numpy(stats):
-    """Combine the per-row statistics stats[:-1] into the last row, stats[-1]."""
-    rows = stats[:-1]
-    total = stats[-1]
-    for k in (OUTFLOW_MAX, DU_MAX, NOT_FINITE, V_MAX):
-        total[k] = rows[:, k].max()
-    for k in (DU_MIN, V_MIN):
-        total[k] = rows[:, k].min()
-    for k in (DU_SUM, DU_VOLUME):
-        total[k] = rows[:, k].sum()
-
-
 @numba.njit(inline="always", error_model="numpy")
 def _max(a, b):
     """The larger of a and b, a bare select (floats or integers).
@@ -228,112 +217,13 @@ def combine_stats(total, part):
 
 @numba.njit(cache=True, error_model="numpy")
 def _reduce_rows(stats):
-    """Compiled twin of :func:`_reduce_rows_numpy`."""
+    """Combine the per-row statistics stats[:-1] into the last row, stats[-1] (compiled twin of
+    :func:`siloheap.evolution.grid.scheme._reduce_rows_numpy`)."""
     ny = stats.shape[0] - 1
     total = stats[ny]
     total[:] = stats[0]
     for j in range(1, ny):
         combine_stats(total, stats[j])
-
-
-def _differences(u, mask, inv_h, axis):
-    """One-sided differences D⁺u, D⁻u along an axis, 0 across walls; each (Ny, Nx)."""
-    plus = np.zeros_like(u)
-    open_face = mask & np.roll(mask, -1, axis=axis)
-    if axis == 1:
-        open_face[:, -1] = False
-    else:
-        open_face[-1, :] = False
-    diff = (np.roll(u, -1, axis=axis) - u) * inv_h
-    plus[open_face] = diff[open_face]
-    minus = np.roll(plus, 1, axis=axis)
-    if axis == 1:
-        minus[:, 0] = 0.0
-    else:
-        minus[0, :] = 0.0
-    return plus, minus
-
-
-def _shift(a, offset, axis):
-    """a shifted so that out[i] = a[i + offset] along axis, zero past the ends."""
-    out = np.zeros_like(a)
-    n = a.shape[axis]
-    src = [slice(None)] * 2
-    dst = [slice(None)] * 2
-    if offset > 0:
-        src[axis], dst[axis] = slice(offset, n), slice(0, n - offset)
-    else:
-        src[axis], dst[axis] = slice(0, n + offset), slice(-offset, n)
-    out[tuple(dst)] = a[tuple(src)]
-    return out
-
-
-def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
-    """Reference step in plain numpy (see the module docstring).
-
-    Parameters
-    ----------
-    u, v : ndarray, shape (Ny, Nx)
-        Standing and rolling layers at step n (zero at inactive nodes).
-    f : ndarray, shape (Ny, Nx)
-        Source rate: mass per unit volume and time in each control volume.
-    mask : ndarray of bool or uint8, shape (Ny, Nx)
-        Active nodes.
-    inv_ext_x : ndarray, shape (Nx,)
-        1 / (x-extent of the control volumes).
-    inv_ext_y : ndarray, shape (Ny,)
-        1 / (y-extent of the control volumes) (unused when Ny = 1).
-    params : ndarray, shape (len(PARAMS),)
-        1 / grid spacing along x and y, α, β, γ, Δt and the flags from
-        :data:`TRANSPORTS` and :data:`SLOPES` (:func:`step_parameters`).
-    u_out, v_out : ndarray, shape (Ny, Nx)
-        Receive the state at step n + 1.
-    stats : ndarray, shape (Ny + 1, N_STATS)
-        Receives the statistics (:data:`STATS`) of each row, and in its last row
-        those of the grid; the columns are :data:`STATS`.
-    """
-    inv_hx, inv_hy, alpha, beta, gamma, dt = params[:TRANSPORT]
-    transport, slope = int(params[TRANSPORT]), int(params[SLOPE])
-    m = mask.astype(bool)
-    grads, transport_terms = [], []
-    outflow = np.zeros_like(u)
-    for axis, inv_h, inv_ext in ((1, inv_hx, inv_ext_x[None, :]), (0, inv_hy, inv_ext_y[:, None])):
-        if u.shape[axis] == 1:
-            continue
-        plus, minus = _differences(u, m, inv_h, axis)
-        if slope == SLOPES.index("godunov"):
-            grads.append(np.maximum(np.maximum(minus, -plus), 0.0))
-        else:
-            grads.append(np.maximum(np.abs(minus), np.abs(plus)))
-        if transport == TRANSPORTS.index("conservative"):
-            v_up_plus = np.where(plus > 0, _shift(v, 1, axis), v)
-            v_up_minus = np.where(minus > 0, v, _shift(v, -1, axis))
-            transport_terms.append(beta * (v_up_plus * plus - v_up_minus * minus) * inv_ext)
-            outflow += beta * (np.where(plus < 0, -plus, 0.0) + np.where(minus > 0, minus, 0.0)) * inv_ext
-        else:
-            d = np.where(np.abs(plus) >= np.abs(minus), plus, minus)
-            vd = v * d
-            forward = _shift(vd, 1, axis) - vd
-            backward = vd - _shift(vd, -1, axis)
-            transport_terms.append(beta * np.where(d > 0, forward, backward) * inv_ext)
-            outflow += beta * np.abs(d) * inv_ext
-    exchange = gamma * (alpha - np.sqrt(sum(g * g for g in grads)))
-    v_new = np.where(m, (v + dt * (sum(transport_terms) + f)) / (1.0 + dt * exchange), v)
-    du = np.where(m, dt * exchange * v_new, 0.0)
-    u_out[...] = u + du
-    v_out[...] = v_new
-    outflow += np.maximum(-exchange, 0.0)
-    big = np.inf
-    rows = stats[:-1]
-    rows[:, OUTFLOW_MAX] = np.where(m, outflow, 0.0).max(axis=1)
-    rows[:, DU_MIN] = np.where(m, du, big).min(axis=1)
-    rows[:, DU_MAX] = np.where(m, du, -big).max(axis=1)
-    rows[:, DU_SUM] = du.sum(axis=1)
-    rows[:, V_MIN] = np.where(m, v_new, big).min(axis=1)
-    rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
-    rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
-    rows[:, V_MAX] = np.where(m, v_new, -big).max(axis=1)
-    _reduce_rows_numpy(stats)
 
 
 #: Grids with fewer nodes than this run the serial kernel: starting threads would
@@ -356,7 +246,7 @@ def worth_threads(shape):
 
 
 def numba_step(shape):
-    """The compiled twin of :func:`step_numpy` for a grid of this shape (same signature).
+    """The compiled twin of :func:`siloheap.evolution.grid.scheme.step_numpy` for a grid of this shape (same signature).
 
     Parallel over rows for large grids, serial for small ones (1D grids included). The
     grid stepper chooses between the two at every step instead

@@ -140,7 +140,9 @@ class GridStepper(Stepper):
             if math.isfinite(self.constant_after):  # blocks once the source is constant
                 self.block_steps = int(min(BLOCK_MAX, max(1, BLOCK_WORK // g.mask.size)))
         else:
-            self.kernel = kernels.step_numpy
+            from .scheme import step_numpy
+
+            self.kernel = step_numpy
         self._args = None
         self._block = (0, 0)
         self.records = np.empty((self.block_steps, len(kernels.RECORD)))
@@ -224,6 +226,19 @@ class GridStepper(Stepper):
 
     def mass_rate(self, t):
         return self.sources.at(t)[1]
+
+    def linearisation(self, t=0.0):
+        """The scheme's rate and Jacobian on this grid, the source at time t
+        (:class:`~siloheap.evolution.grid.scheme.SemiDiscrete`); None for a scheme
+        without a Jacobian (:data:`~siloheap.evolution.grid.scheme.LINEARISED`)."""
+        from .scheme import LINEARISED, SemiDiscrete
+
+        kernels = self._kernels
+        scheme = TRANSPORTS[int(self._params[kernels.TRANSPORT])], SLOPES[int(self._params[kernels.SLOPE])]
+        if scheme not in LINEARISED:
+            return None
+        f, _ = self.sources.at(t)
+        return SemiDiscrete(self.grid, self.material, f.copy(), transport=scheme[0], slope=scheme[1])
 
     def mass(self, u, v):
         return float((self.grid.volume * (u + v)).sum())
