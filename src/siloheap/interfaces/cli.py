@@ -143,6 +143,10 @@ def build_parser():
     p.add_argument("--tol", type=_positive_float, help="stopping tolerance of the evolution (default 1e-5)")
     p.add_argument("--h", type=_times, help="comma-separated grid spacings (default 0.01,0.005,0.0025,0.001)")
 
+    p = sub.add_parser("view", help="a saved result as one self-contained HTML page (3D, time slider)")
+    p.add_argument("result", help="a result saved with --out (.npz)")
+    p.add_argument("--out", required=True, help="the page to write (.html)")
+
     p = sub.add_parser("paper", help="reproduce the paper's figures and table")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--quick", action="store_true", help="coarse grids: a fast check that every figure is made")
@@ -176,7 +180,9 @@ def _check_path(option, path, suffixes, avoid=()):
     path = Path(path)
     if suffixes and path.suffix not in suffixes:
         raise CaseError(option, f"must end in {' or '.join(suffixes)} (got {str(path)!r})")
-    _check_directory(option, path.parent if str(path.parent) else Path("."))
+    directory = path.parent if str(path.parent) else Path(".")
+    _check_directory(option, directory)
+    _check_name_length(option, path, directory)
     if path.is_dir():
         raise CaseError(option, f"{str(path)!r} is a directory")
     for other_option, other in avoid:
@@ -196,6 +202,19 @@ def _check_directory(option, directory):
         raise CaseError(option, f"cannot write in {str(directory)!r}: {exc.strerror or exc}") from None
 
 
+def _check_name_length(option, path, directory):
+    """Refuse a file name longer than the directory's file system takes (255 bytes on most)."""
+    import os
+
+    try:
+        limit = os.pathconf(directory, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    size = len(os.fsencode(path.name))
+    if size > limit:
+        raise CaseError(option, f"the file name has {size} bytes: the file system takes at most {limit}")
+
+
 def _same_file(a, b):
     try:
         return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
@@ -204,7 +223,7 @@ def _same_file(a, b):
 
 
 #: The optional dependencies of each output, and the extra that installs them.
-EXTRAS = {"plot": ("matplotlib", "PIL"), "io": ("meshio",)}
+EXTRAS = {"plot": ("matplotlib", "PIL"), "io": ("meshio",), "web": ("plotly",)}
 
 
 def _need_extra(option, extra):
@@ -494,6 +513,29 @@ def cmd_paper(args):
         print(path)
 
 
+def cmd_view(args):
+    from .view import write_view
+
+    _check_path("--out", args.out, (".html",), avoid=[("result", args.result)])
+    _need_extra("--out", "web")
+    result = _load_result(args.result)
+    print(write_view(result, args.out))
+
+
+def _load_result(path):
+    """A saved result, or a one-line refusal naming the file."""
+    import zipfile
+
+    from ..results import load_result
+
+    if not Path(path).is_file():
+        raise CaseError("", f"the result file {str(path)!r} does not exist")
+    try:
+        return load_result(path)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise CaseError("", f"{str(path)!r} is not a result saved by siloheap ({exc})") from None
+
+
 COMMANDS = {
     "check": cmd_check,
     "similarity": cmd_similarity,
@@ -502,6 +544,7 @@ COMMANDS = {
     "stability": cmd_stability,
     "table1": cmd_table1,
     "paper": cmd_paper,
+    "view": cmd_view,
 }
 
 
