@@ -55,6 +55,16 @@ def _positive_int(text):
     return value
 
 
+def _port(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a port number (got {text!r})") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number from 0 to 65535 (got {text!r})")
+    return value
+
+
 def _orders(text):
     """Angular orders: "A:B" (A to B inclusive) or a comma-separated list of integers ≥ 0."""
     try:
@@ -146,6 +156,11 @@ def build_parser():
     p = sub.add_parser("view", help="a saved result as one self-contained HTML page (3D, time slider)")
     p.add_argument("result", help="a result saved with --out (.npz)")
     p.add_argument("--out", required=True, help="the page to write (.html)")
+
+    p = sub.add_parser("serve", help="a page on this machine to edit the silo, material, inlets and height")
+    p.add_argument("case", help="TOML case file (a 2D silo)")
+    p.add_argument("--port", type=_port, default=8765, help="port on 127.0.0.1 (default 8765; 0: any free one)")
+    p.add_argument("--height", help="the top: a number in the case's length unit or a quantity (default 2 × size)")
 
     p = sub.add_parser("paper", help="reproduce the paper's figures and table")
     p.add_argument("--out", required=True, help="output directory")
@@ -522,6 +537,19 @@ def cmd_view(args):
     print(write_view(result, args.out))
 
 
+def cmd_serve(args):
+    from .serve import serve
+
+    _need_extra("serve", "web")
+    try:
+        ready = lambda url: print(f"siloheap: serving {url}", flush=True)  # noqa: E731
+        serve(args.case, port=args.port, height=args.height, ready=ready)
+    except OSError as exc:
+        if exc.filename is None:
+            raise CaseError("--port", f"cannot listen on 127.0.0.1:{args.port}: {exc.strerror or exc}") from None
+        raise
+
+
 def _load_result(path):
     """A saved result, or a one-line refusal naming the file."""
     import zipfile
@@ -545,6 +573,7 @@ COMMANDS = {
     "table1": cmd_table1,
     "paper": cmd_paper,
     "view": cmd_view,
+    "serve": cmd_serve,
 }
 
 
