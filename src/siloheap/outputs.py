@@ -32,6 +32,7 @@ __all__ = [
     "Table1Row",
     "Residuals",
     "EvolutionMeta",
+    "FillResult",
     "OUTPUTS",
 ]
 
@@ -190,6 +191,34 @@ class EvolutionMeta(Output):
     area: float
 
 
+@dataclass
+class FillResult(Output):
+    """``siloheap fill CASE --json``: the silo filled until the heap first touches the top.
+
+    Values in the case's units (SI for a case in units); ``units`` maps each key to its
+    unit (a case in units only).
+    """
+
+    method: str
+    height: float
+    roof_angle: float
+    time_to_full: float
+    stored_volume: float
+    stored_mass: float | None
+    effective_capacity: float
+    geometric_volume: float
+    air_volume: float
+    rolling_volume: float
+    wall_height_min: float
+    wall_height_max: float
+    height_range: float
+    touch_point: list
+    rise_speed: float
+    volume_rate: float
+    units: dict | None = optional()
+    steps: int | None = optional()
+
+
 #: Every output documented in docs/outputs.md, by its heading there.
 OUTPUTS = {
     "similarity --json": SimilaritySummary,
@@ -199,5 +228,6 @@ OUTPUTS = {
     "table1 --json rows": Table1Row,
     "similarity meta residuals": Residuals,
     "evolution meta": EvolutionMeta,
+    "fill --json": FillResult,
 }
 

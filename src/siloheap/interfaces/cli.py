@@ -162,6 +162,28 @@ def build_parser():
     p.add_argument("--port", type=_port, default=8765, help="port on 127.0.0.1 (default 8765; 0: any free one)")
     p.add_argument("--height", help="the top: a number in the case's length unit or a quantity (default 2 × size)")
 
+    p = sub.add_parser("fill", help="the silo filled until the heap first touches the top: capacity and time")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--height", required=True, help="the wall's height: a quantity ('20 m') or a number in the case's length unit")
+    p.add_argument("--roof-angle", help="a conical roof rising from the wall at the height, e.g. '30 deg' (default: flat)")
+    p.add_argument("--method", choices=("auto", "exact", "fe"), default="auto", help="the heap's shape (default: exact where it exists)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _memory_option(p)
+
+    p = sub.add_parser("sweep", help="many cases at once on Dask: a sweep file's points into a zarr store")
+    p.add_argument("sweep", help="TOML sweep file (docs/sweeps.md)")
+    p.add_argument("--out", help="the zarr store (default: the sweep file's name with .zarr); resumed if it exists")
+    p.add_argument("--plot", help="a line or heat map of an output over the axes (.png|.pdf|.svg)")
+    p.add_argument("--plot-output", help="the output drawn by --plot (default the first)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, help="progress bar (default: on a terminal)")
+    _scheduler_options(p, "local")
+
+    p = sub.add_parser("fit", help="the angle of repose and the rolling length that fit a scanned heap")
+    p.add_argument("case", help="TOML case file: silo, source, h; its material is the starting guess")
+    p.add_argument("scan", help="CSV of x, (y,) z points of the heap's surface (an optional header line)")
+    p.add_argument("--method", choices=("exact", "fe"), help="how U is computed (default exact where it exists)")
+    _scheduler_options(p, "serial")
+
     p = sub.add_parser("paper", help="reproduce the paper's figures and table")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--quick", action="store_true", help="coarse grids: a fast check that every figure is made")
@@ -420,6 +442,28 @@ def cmd_compare(args):
     _print(summary, args.json, f"comparison for {args.case}")
 
 
+def cmd_fill(args):
+    from ..analyses.fill import fill
+    from ..problem.case import load_case
+
+    case = load_case(args.case)
+    result = fill(case, _number_or_text(args.height), roof_angle=args.roof_angle, method=args.method)
+    if args.json or result.units is None:
+        _print(result, args.json, f"{args.case} filled to the top ({result.method})")
+        return
+    shown = {key: f"{value:.6g} {result.units[key]}" if isinstance(value, float) else value
+             for key, value in result.to_dict().items() if key != "units"}
+    _print(shown, False, f"{args.case} filled to the top ({result.method}), in SI units")
+
+
+def _number_or_text(text):
+    """A command-line value: a float where it reads as one, else the text (a quantity such as '20 m')."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def cmd_stability(args):
     from ..problem.case import load_case
     from ..stability.analysis import stability
@@ -569,6 +613,7 @@ COMMANDS = {
     "similarity": cmd_similarity,
     "evolve": cmd_evolve,
     "compare": cmd_compare,
+    "fill": cmd_fill,
     "stability": cmd_stability,
     "table1": cmd_table1,
     "paper": cmd_paper,

@@ -12,6 +12,8 @@ A case file looks like::
     alpha = 1.0
     beta = 1.0
     gamma = 1.0
+    # or, in physical units (docs/units.md): angle_of_repose = "25 deg",
+    # rolling_length = "0.05 m", exchange_rate = "10 /s", bulk_density = "780 kg/m^3"
 
     [[source]]                       # the source is the sum of these terms
     kind = "box"
@@ -50,6 +52,7 @@ from .options import EvolutionOptions
 from .domains import Silo
 from .material import Material
 from .sources import Source, _Term
+from . import units as _units
 
 __all__ = ["Case", "load_case", "TOP_KEYS"]
 
@@ -74,6 +77,9 @@ class Case:
     material : siloheap.problem.material.Material, optional
     evolution : siloheap.problem.options.EvolutionOptions, optional
     title : str, optional
+    units : siloheap.problem.units.Units, optional
+        Set for a case given in physical units (converted to SI when it was read):
+        its outputs are labelled with them. None for a dimensionless case.
     """
 
     silo: Silo
@@ -82,14 +88,16 @@ class Case:
     material: Material = field(default_factory=Material)
     evolution: EvolutionOptions = field(default_factory=EvolutionOptions)
     title: str = ""
+    units: _units.Units | None = None
 
     def __post_init__(self):
         if not isinstance(self.silo, Silo):
             raise CaseError("silo", f"must be a silo shape (got {type(self.silo).__name__})")
         if not isinstance(self.source, Source):
             self.source = Source(self.source)
+        self.source = _units.resolve_feeds(self.source, self.material, self.silo)
         self.source.validate(self.silo)
-        self.h = schema.number(self.h, "grid.h")
+        self.h = _units.number(self.h, "grid.h")
         schema.text(self.title, "title")
 
     @property
@@ -115,6 +123,7 @@ class Case:
             material=material,
             evolution=evolution,
             title=data.get("title", ""),
+            units=_units.declared(data),
         )
 
     def to_dict(self):
@@ -132,6 +141,7 @@ class Case:
                 entry[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
             terms.append(entry)
         material = {f.name: getattr(self.material, f.name) for f in fields(Material)}
+        material = {k: v for k, v in material.items() if v is not None}
         return {
             "title": self.title,
             "silo": self.silo.params(),

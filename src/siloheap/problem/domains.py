@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from . import geometry
+from . import geometry, units
 from .boundary import ON_BOUNDARY_RTOL, Arc, BoundaryPart, EndPoint, Segment, nearest_part
 
 __all__ = [
@@ -38,11 +38,20 @@ INSIDE_RTOL = 1e-9
 
 
 def _as_point(value, dim, key):
-    return schema.vector(value, dim, key)
+    return units.vector(value, dim, key, kind="length")
 
 
 def _positive(value, key):
-    return schema.number(value, key)
+    return units.number(value, key, kind="length")
+
+
+def _set_length(silo, name):
+    """Store the field ``name`` of a frozen silo as a positive length (a quantity with units read into metres)."""
+    value = getattr(silo, name)
+    if isinstance(value, str):
+        object.__setattr__(silo, name, _positive(value, f"silo.{name}"))
+    else:
+        _positive(value, f"silo.{name}")
 
 
 class Silo(schema.Table, ABC, family="silo", selector="shape"):
@@ -183,7 +192,7 @@ class Interval(Silo, kind="interval"):
     grid_aligned: ClassVar[bool] = True
 
     def __post_init__(self):
-        _positive(self.length, "silo.length")
+        _set_length(self, "length")
 
     def bounds(self):
         return np.array([0.0]), np.array([float(self.length)])
@@ -263,7 +272,7 @@ class Disk(Silo, kind="disk"):
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
-        _positive(self.radius, "silo.radius")
+        _set_length(self, "radius")
         object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
 
     def bounds(self):
@@ -347,8 +356,8 @@ class Annulus(Silo, kind="annulus"):
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
-        _positive(self.radius, "silo.radius")
-        _positive(self.inner_radius, "silo.inner_radius")
+        _set_length(self, "radius")
+        _set_length(self, "inner_radius")
         if self.inner_radius >= self.radius:
             raise CaseError(
                 "silo.inner_radius", f"must be smaller than silo.radius = {self.radius} (got {self.inner_radius})"
@@ -412,7 +421,7 @@ class Polygon(Silo, kind="polygon"):
     dim: ClassVar[int] = 2
 
     def __post_init__(self):
-        verts = schema.points(self.vertices, 2, "silo.vertices", least=3)
+        verts = units.points(self.vertices, 2, "silo.vertices", least=3)
         if not geometry.polygon_is_simple(verts):
             raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
         clockwise = bool(geometry.polygon_area(verts) < 0)
@@ -474,6 +483,7 @@ class LShape(Polygon, kind="lshape"):
     grid_aligned: ClassVar[bool] = True
 
     def __post_init__(self):
+        _set_length(self, "size")
         s = _positive(self.size, "silo.size")
         verts = ((0, 0), (s, 0), (s, s / 2), (s / 2, s / 2), (s / 2, s), (0, s))
         object.__setattr__(self, "vertices", verts)

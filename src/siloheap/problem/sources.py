@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from . import geometry
+from . import geometry, units
 
 __all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
 
@@ -51,8 +51,8 @@ CLIP_LEVELS = 4
 MOMENT_POINTS = 48
 
 
-_number = schema.number
-_vector = schema.vector
+_number = units.number  # numbers and vectors may carry units ("0.3 m"): read into SI
+_vector = units.vector
 
 
 def _block(bounds, lower, upper):
@@ -111,6 +111,8 @@ class _Term(schema.Table, family="source", selector="kind"):
     time_dependent = False
     #: True for a measure that is not a function (a Dirac point mass): V is infinite at it.
     singular = False
+    #: The key of the term's rate (a point's: mass), which a ``feed`` may replace (problem/units.py).
+    rate_key = "intensity"
 
     @property
     def constant_after(self):
@@ -202,7 +204,8 @@ class Box(_Term, kind="box"):
 
     lower: np.ndarray
     upper: np.ndarray
-    intensity: float
+    intensity: float | None = None
+    feed: float | str | None = None
 
     def validate(self, silo, key):
         self.lower = _vector(self.lower, silo.dim, f"{key}.lower")
@@ -267,8 +270,9 @@ class Ball(_Term, kind="ball"):
 
     center: np.ndarray | None = field(metadata={"optional": True})
     radius: float
-    intensity: float
+    intensity: float | None = None
     path: np.ndarray | None = None
+    feed: float | str | None = None
 
     @property
     def time_dependent(self):
@@ -291,7 +295,7 @@ class Ball(_Term, kind="ball"):
                     key, f"the ball of radius {self.radius} at {self.center.tolist()} is not inside the silo"
                 )
             return
-        path = schema.points(self.path, 1 + silo.dim, f"{key}.path", least=2)
+        path = units.points(self.path, 1 + silo.dim, f"{key}.path", least=2, columns=("time",) + ("length",) * silo.dim)
         if np.any(np.diff(path[:, 0]) <= 0):
             raise CaseError(f"{key}.path", "the times must increase strictly")
         self.path = path
@@ -377,12 +381,14 @@ class Point(_Term, kind="point"):
     """A Dirac source: mass per unit time poured at the point ``at``."""
 
     at: np.ndarray
-    mass: float
+    mass: float | None = None
+    feed: float | str | None = None
     singular = True
+    rate_key = "mass"
 
     def validate(self, silo, key):
         self.at = _vector(self.at, silo.dim, f"{key}.at")
-        self.mass = _number(self.mass, f"{key}.mass")
+        self.mass = _number(self.mass, f"{key}.mass", dim=silo.dim)
         if not silo.contains(self.at[None, :])[0]:
             raise CaseError(f"{key}.at", f"the point {self.at.tolist()} is not inside the silo")
 
@@ -435,7 +441,8 @@ class Point(_Term, kind="point"):
 class Uniform(_Term, kind="uniform"):
     """A uniform rain of the given intensity over the whole silo."""
 
-    intensity: float
+    intensity: float | None = None
+    feed: float | str | None = None
 
     def validate(self, silo, key):
         self.intensity = _number(self.intensity, f"{key}.intensity")
@@ -481,6 +488,7 @@ class Function(_Term):
     points_1d: np.ndarray = field(default_factory=lambda: np.zeros(0))
     dim: int = 0
     kind = "function"
+    rate_key = None
 
     def validate(self, silo, key):
         if not callable(self.func):

@@ -1,0 +1,274 @@
+r"""Filling a silo: how much it holds when the heap first touches the top, and when.
+
+From an empty silo the heap grows into its similarity shape u = U(x) + c t + k,
+v = V(x) (docs/method.md §2), with c = F/|Ω| (F = ∫ f, the volume poured per unit time)
+and the offset k fixed by the mass balance ∫(u + v) = F t:
+
+.. math::
+
+    k = -\frac{1}{|\Omega|}\Big(\int_\Omega U + \int_\Omega V\Big).
+
+The top is T(x) = H + tan θ · d(x), d the distance to the wall: a flat top (θ = 0) or
+a conical roof rising from the wall at height H. The standing layer first touches it
+where g = U − tan θ · d is largest, at
+
+.. math::
+
+    t_\mathrm{full} = \frac{S}{F}, \qquad
+    S = |\Omega| H + \tan\theta \int d \;-\; A, \qquad
+    A = \int_\Omega \big(\tan\theta\, d - U + \max g\big) - \int_\Omega V ,
+
+S the stored volume (the standing and the rolling layer), A the air between the heap
+and the top, u(x, t_full) = U(x) − max g + H the heap's height. With a flat top and a
+point inlet at the centre of a cylinder of radius R, as the rolling length ℓ → 0, U
+becomes the cone of slope α and A → πR²·R·α/3, the engineers' cone formula.
+
+The shape U comes from the exact formulas where they exist (an interval; a disk with a
+source radially symmetric about its centre: docs/method.md §3), integrated by
+Gauss–Legendre panels, and from the true finite-element similarity solution elsewhere;
+``method`` says which.
+
+References
+----------
+docs/units.md §3 (the method and the measured tables); docs/method.md §2–§3.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import CaseError
+from ..outputs import FillResult
+from ..problem.boundary import nearest_part, require_kinds
+from ..problem.domains import Disk, Interval
+from ..problem import units as _units
+
+__all__ = ["fill", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS"]
+
+FILL_METHODS = ("auto", "exact", "fe")
+#: Panels of the Gauss–Legendre quadrature of the exact profiles over the interval or
+#: the radius (refined at the source's breakpoints): ∫U and ∫V to about 1e-10 relative.
+QUADRATURE_PANELS = 2048
+#: Gauss points per panel.
+QUADRATURE_POINTS = 8
+
+
+class _Profile(NamedTuple):
+    """What a fill needs of a similarity shape: integrals and values at candidate points."""
+
+    method: str
+    U_integral: float  #: ∫U over the domain of integration (Ω, or Ω_h for the finite elements)
+    V_integral: float  #: ∫V
+    d_integral: float  #: ∫d, d the distance to the wall
+    area: float  #: the measure of the domain of integration
+    rate: float  #: F, the volume poured per unit time
+    points: np.ndarray  #: (k, dim) candidate points of the touch
+    U: np.ndarray  #: (k,) U there
+    d: np.ndarray  #: (k,) d there
+    U_wall: np.ndarray  #: U at the wall (its nodes)
+
+
+def _gauss_panels(length, breakpoints):
+    """Gauss–Legendre points and weights on [0, length] and the panel knots, shape (q,), (q,), (k,)."""
+    knots = np.linspace(0.0, length, QUADRATURE_PANELS + 1)
+    inside = [b for b in np.asarray(breakpoints, dtype=float) if 0.0 < b < length]
+    knots = np.unique(np.concatenate([knots, inside]))
+    g, w = np.polynomial.legendre.leggauss(QUADRATURE_POINTS)
+    a, b = knots[:-1, None], knots[1:, None]
+    x = 0.5 * (a + b) + 0.5 * (b - a) * g
+    return x.ravel(), (0.5 * (b - a) * w).ravel(), knots
+
+
+def _exact_profile(case):
+    """The exact profile of an interval, or of a disk with a source symmetric about its centre."""
+    from ..solutions.exact import similarity_1d, similarity_radial
+
+    silo, material, source = case.silo, case.material, case.source
+    if isinstance(silo, Interval):
+        length = float(silo.length)
+        x, w, knots = _gauss_panels(length, source.breakpoints())
+        U, V, c = similarity_1d(source, length, material, np.concatenate([x, knots]))
+        q = len(x)
+        d = np.minimum(knots, length - knots)
+        return _Profile(
+            "exact",
+            float(w @ U[:q]),
+            float(w @ V[:q]),
+            float(w @ np.minimum(x, length - x)),
+            length,
+            c * length,
+            knots[:, None],
+            U[q:],
+            d,
+            U[q:][[0, -1]],
+        )
+    radius, center = float(silo.radius), np.array(silo.center)
+    breaks = [getattr(term, "radius", 0.0) if term.kind == "ball" else 0.0 for term in source]
+    r, w, knots = _gauss_panels(radius, breaks)
+    U, V, c = similarity_radial(source, radius, center, material, np.concatenate([r, knots]))
+    q = len(r)
+    w = 2.0 * np.pi * r * w
+    points = center + np.column_stack([knots, np.zeros_like(knots)])
+    area = math.pi * radius**2
+    return _Profile(
+        "exact", float(w @ U[:q]), float(w @ V[:q]), float(w @ (radius - r)), area, c * area,
+        points, U[q:], radius - knots, U[q:][-1:],
+    )
+
+
+def _fe_profile(case):
+    """The true finite-element similarity solution's profile, integrated on its mesh Ω_h."""
+    from ..discretisations.mesh import Mesh, boundary_facets
+    from ..solutions.solve import similarity
+
+    result = similarity(case, "fe")
+    mesh = Mesh(result.points, result.cells)
+    weights = mesh.basis_integrals()
+    area = float(mesh.measure.sum())
+    d = nearest_part(case.silo.boundary_parts(), result.points)[1]
+    wall = np.unique(boundary_facets(result.cells))
+    return _Profile(
+        "fe",
+        float(weights @ result.U),
+        float(result.V_cells @ mesh.measure),
+        float(weights @ d),
+        area,
+        result.c * area,
+        result.points,
+        result.U,
+        d,
+        result.U[wall],
+    )
+
+
+def _has_exact(case):
+    """True for an interval, and for a disk whose every term is symmetric about its centre."""
+    silo = case.silo
+    if isinstance(silo, Interval):
+        return True
+    if not isinstance(silo, Disk):
+        return False
+    try:
+        case.source.radial_mass(np.array([float(silo.radius)]), np.array(silo.center))
+    except CaseError:
+        return False
+    return True
+
+
+def _length(value, case, key):
+    """A height in the case's length unit: a quantity (a case in units) or a number."""
+    if isinstance(value, str) and case.units is None:
+        raise CaseError(key, f"the case has no units: give a number in its own length unit (got {value!r})")
+    return _units.number(value, key, kind="length")
+
+
+def _labels(case):
+    """The FillResult's units map for a case in units, None for a dimensionless case."""
+    if case.units is None:
+        return None
+    of = lambda quantity: case.units.of(quantity, case.dim)  # noqa: E731
+    return {
+        "height": of("length"),
+        "roof_angle": "deg",
+        "time_to_full": of("time"),
+        "stored_volume": of("volume"),
+        "stored_mass": of("mass"),
+        "effective_capacity": of("fraction"),
+        "geometric_volume": of("volume"),
+        "air_volume": of("volume"),
+        "rolling_volume": of("volume"),
+        "wall_height_min": of("length"),
+        "wall_height_max": of("length"),
+        "height_range": of("length"),
+        "touch_point": of("length"),
+        "rise_speed": of("speed"),
+        "volume_rate": of("volume_rate"),
+    }
+
+
+def fill(case, height, roof_angle=None, method="auto"):
+    """The silo filled until its heap first touches the top.
+
+    Parameters
+    ----------
+    case : siloheap.problem.case.Case
+        Every boundary part a wall (a silo, or a closed bay).
+    height : float or str
+        H, the height of the wall: a number in the case's length unit, or a quantity
+        ("20 m") for a case in units.
+    roof_angle : str, optional
+        θ with units ("30 deg"): a conical roof rising from the wall at H, T = H + tan θ · d.
+        None (default): a flat top at H.
+    method : {"auto", "exact", "fe"}
+        The similarity shape from the exact formulas (an interval; a disk with a source
+        symmetric about its centre) or from the true finite elements. ``auto``: exact
+        where it exists, finite elements elsewhere.
+
+    Returns
+    -------
+    siloheap.outputs.FillResult
+        In the case's units (SI for a case in units); ``units`` maps each field to its unit.
+
+    Raises
+    ------
+    CaseError
+        A bad height or angle, a part of the boundary that is not a wall, a height the
+        similarity heap exceeds already at its foot, an exact method where none exists.
+    """
+    parts = case.silo.boundary_parts()
+    require_kinds(parts, range(len(parts)), ("wall",), "fill (open edges wait for their own issue)")
+    H = _length(height, case, "height")
+    if case.source.time_dependent:
+        raise CaseError("source", "fill needs a source that does not change with time")
+    tan_theta = 0.0 if roof_angle is None else _roof_slope(roof_angle)
+    if method not in FILL_METHODS:
+        raise CaseError("method", f"must be one of {', '.join(FILL_METHODS)} (got {method!r})")
+    if method == "auto":
+        method = "exact" if _has_exact(case) else "fe"
+    if method == "exact" and not _has_exact(case):
+        raise CaseError("method", f"no exact similarity solution is known for this {case.silo.kind} case; use fe")
+    profile = _exact_profile(case) if method == "exact" else _fe_profile(case)
+    return _result(case, profile, H, tan_theta, roof_angle)
+
+
+def _roof_slope(roof_angle):
+    theta = _units.number(roof_angle, "roof_angle", kind="angle", positive=False)
+    if not 0.0 <= theta < math.pi / 2:
+        raise CaseError("roof_angle", f"must be at least 0 deg and less than 90 deg (got {roof_angle!r})")
+    return math.tan(theta)
+
+
+def _result(case, p, H, tan_theta, roof_angle):
+    """The fill numbers of a similarity profile (the formulas of the module's docstring)."""
+    g = p.U - tan_theta * p.d
+    top = int(np.argmax(g))
+    g_max = float(g[top])
+    geometric = case.silo.area * H + tan_theta * p.d_integral
+    air = tan_theta * p.d_integral - p.U_integral + p.area * g_max - p.V_integral
+    stored = geometric - air
+    wall = p.U_wall - g_max + H
+    if float(np.min(wall)) < 0 or stored <= 0:
+        raise CaseError(
+            "height", f"the heap's similarity shape is {g_max - float(np.min(p.U_wall)):.4g} tall: H must exceed it"
+        )
+    density = case.material.bulk_density
+    return FillResult(
+        method=p.method,
+        height=H,
+        roof_angle=0.0 if roof_angle is None else math.degrees(math.atan(tan_theta)),
+        time_to_full=stored / p.rate,
+        stored_volume=stored,
+        stored_mass=None if density is None else stored * density,
+        effective_capacity=stored / geometric,
+        geometric_volume=geometric,
+        air_volume=air,
+        rolling_volume=p.V_integral,
+        wall_height_min=float(np.min(wall)),
+        wall_height_max=float(np.max(wall)),
+        height_range=float(np.max(p.U) - np.min(p.U)),
+        touch_point=p.points[top].tolist(),
+        rise_speed=p.rate / p.area,
+        volume_rate=p.rate,
+        units=_labels(case),
+    )

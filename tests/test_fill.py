@@ -1,0 +1,163 @@
+r"""``siloheap fill``: the silo filled until the heap first touches the top (docs/units.md §3).
+
+The formulas (siloheap.analyses.fill): u(x, t) = U(x) − mean U − ∫V/|Ω| + c t, so the heap
+touches a top T = H + tan θ · d where g = U − tan θ · d is largest, after t = S/F with the
+stored volume S = |Ω| H + tan θ ∫d − A and the air A = ∫(tan θ d − U + max g) − ∫V.
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+import siloheap as sh
+from siloheap.analyses.fill import fill
+from siloheap.solutions.exact import example2
+
+ROOT = Path(__file__).resolve().parents[1]
+#: A small intensity: the rolling layer V ∝ f is then thin beside the heap (U does not depend on f).
+SMALL = 1e-3
+
+
+@pytest.mark.parametrize("roof, tan_theta", [(None, 0.0), ("10 deg", math.tan(math.radians(10)))])
+def test_the_cone_limit_of_a_central_point_inlet(roof, tan_theta):
+    """Example 2 (a point at the centre of a disk) as ℓ = β/γ → 0: the cone of slope α.
+
+    The standing heap becomes U = α(R − r): the air above it up to a flat top is the cylinder
+    of the cone's height minus the cone, ∫(max U − U) = (2/3)πR³α, and under a conical roof
+    of slope tan θ < α, (2/3)πR³(α − tan θ); the air A is that minus ∫V. The rolling layer's
+    ∫V = F/(γα) + 2FR/(3αβ) (Example 2's V integrated by hand). The error falls like ℓ/R.
+    """
+    R, alpha, F = 1.0, 0.5, 1.0
+    errors, ells = [], [1e-2, 1e-3, 1e-4]
+    for ell in ells:
+        case = sh.Case(silo=sh.Disk(R), source=[sh.Point([0.0, 0.0], F)], h=0.1,
+                       material=sh.Material(alpha=alpha, beta=ell, gamma=1.0))
+        result = fill(case, 2.0, roof_angle=roof)
+        assert result.method == "exact"
+        assert result.rolling_volume == pytest.approx(F / alpha + 2 * F * R / (3 * alpha * ell), rel=1e-12)
+        cone = 2 / 3 * math.pi * R**3 * (alpha - tan_theta)
+        errors.append(abs((result.air_volume + result.rolling_volume) / cone - 1))
+        assert errors[-1] < 3 * ell / R
+        assert result.geometric_volume == pytest.approx(math.pi * R**2 * 2.0 + tan_theta * math.pi * R**3 / 3, rel=1e-12)
+        assert result.touch_point == [0.0, 0.0]
+    order = np.polyfit(np.log(ells), np.log(errors), 1)[0]
+    assert 0.95 < order < 1.05
+
+
+def test_the_radial_exact_solution_for_a_finite_rolling_length():
+    """Example 2 at ℓ = 0.1: the air ∫(U(0) − U) − ∫V and the time S/F from its closed-form U and V.
+
+    U and V integrated over the disk by scipy's adaptive quadrature, independently of the
+    Gauss panels of fill; the flat-top formulas: stored = πR²H − air, t = stored/F, the
+    heap at the wall H − (max U − U(R)).
+    """
+    R, H, F = 1.0, 3.0, SMALL
+    material = sh.Material(alpha=0.5, beta=0.1, gamma=1.0)
+    case = sh.Case(silo=sh.Disk(R), source=[sh.Point([0.0, 0.0], F)], h=0.1, material=material)
+    result = fill(case, H)
+    U0 = example2(np.array([0.0, R]), R, material)[0]
+    U = lambda r: example2(np.array([r, R]), R, material)[0][0]  # noqa: E731  (U(r) − U(R): min U at the wall)
+    rV = lambda r: F * example2(np.array([r]), R, material)[1][0] * r  # noqa: E731  (V of unit mass, × F)
+    air_U = 2 * math.pi * integrate.quad(lambda r: (U0[0] - U(r)) * r, 0, R, epsabs=1e-13, limit=200)[0]
+    rolling = 2 * math.pi * integrate.quad(rV, 0, R, epsabs=1e-13, limit=200)[0]
+    assert result.rolling_volume == pytest.approx(rolling, rel=1e-9)
+    assert result.air_volume == pytest.approx(air_U - rolling, rel=1e-9)
+    assert result.stored_volume == pytest.approx(math.pi * R**2 * H - result.air_volume, rel=1e-12)
+    assert result.time_to_full == pytest.approx(result.stored_volume / F, rel=1e-12)
+    assert result.wall_height_min == pytest.approx(H - (U0[0] - U0[1]), rel=1e-12)
+    assert result.height_range == pytest.approx(U0[0] - U0[1], rel=1e-9)
+    assert result.effective_capacity == pytest.approx(result.stored_volume / (math.pi * R**2 * H), rel=1e-12)
+
+
+def test_finite_elements_agree_with_the_radial_exact_solution():
+    """A central ball (r = 0.2, ℓ = 0.1) on a disk: fe against exact (docs/method.md §3).
+
+    Measured at h = 0.1, 0.05, 0.025: the air differs by 2.4 %, 0.89 %, 0.47 % (about 0.2 h/R),
+    the time to full by 0.41 %, 0.15 %, 0.08 % (0.03–0.04 h/R).
+    """
+    h = 0.05
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.2, SMALL)], h=h,
+                   material=sh.Material(alpha=0.5, beta=0.1, gamma=1.0))
+    exact, fe = fill(case, 2.0, method="exact"), fill(case, 2.0, method="fe")
+    assert fe.method == "fe"
+    assert abs(fe.air_volume / exact.air_volume - 1) < 0.25 * h
+    assert abs(fe.time_to_full / exact.time_to_full - 1) < 0.05 * h
+    assert abs(fe.wall_height_min - exact.wall_height_min) < 0.1 * h
+    assert abs(fe.wall_height_max - exact.wall_height_max) < 0.1 * h
+
+
+def test_an_eccentric_inlet_loses_more_capacity_than_a_central_one():
+    """A ball of radius 0.2 at 0, 0.25 and 0.5 from the centre of a disk: the capacity falls (fe for all)."""
+    capacity = []
+    for x in (0.0, 0.25, 0.5):
+        case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([x, 0.0], 0.2, SMALL)], h=0.05,
+                       material=sh.Material(alpha=0.5, beta=0.1, gamma=1.0))
+        result = fill(case, 2.0, method="fe")
+        capacity.append(result.effective_capacity)
+        assert result.wall_height_max - result.wall_height_min >= (0.0 if x else -1e-12)
+    assert capacity[0] > capacity[1] > capacity[2]
+
+
+def test_two_symmetric_inlets_in_a_long_rectangle_lose_less_than_one_central():
+    """A 4 × 1 bay: balls at x = 1 and x = 3 (half the intensity each) against one at x = 2, the same feed."""
+    material = sh.Material(alpha=0.5, beta=0.1, gamma=1.0)
+    one = sh.Case(silo=sh.Rectangle((4.0, 1.0)), source=[sh.Ball([2.0, 0.5], 0.2, SMALL)], h=0.05, material=material)
+    two = one.replace(source=[sh.Ball([1.0, 0.5], 0.2, SMALL / 2), sh.Ball([3.0, 0.5], 0.2, SMALL / 2)])
+    a, b = fill(one, 2.0), fill(two, 2.0)
+    assert a.method == b.method == "fe"
+    assert b.effective_capacity > a.effective_capacity
+    assert b.volume_rate == pytest.approx(a.volume_rate, rel=1e-12)
+
+
+def test_a_central_point_on_an_interval_is_example_1():
+    """Example 1 (a point at L/2) as ℓ → 0: the tent U = α(L/2 − |x − L/2|), air = αL²/4 − ∫V."""
+    L, alpha, ell = 2.0, 0.5, 1e-4
+    case = sh.Case(silo=sh.Interval(L), source=[sh.Point([1.0], SMALL)], h=0.1,
+                   material=sh.Material(alpha=alpha, beta=ell, gamma=1.0))
+    result = fill(case, 1.0)
+    assert result.method == "exact"
+    assert result.air_volume + result.rolling_volume == pytest.approx(alpha * L**2 / 4, rel=5 * ell / L)
+    assert result.touch_point == [1.0]
+
+
+def test_refusals_name_the_value():
+    """A height in units for a dimensionless case, a height below the heap, an angle without a unit."""
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Point([0.0, 0.0], 1.0)], h=0.1)
+    with pytest.raises(sh.CaseError, match=r"^height: the case has no units"):
+        fill(case, "20 m")
+    with pytest.raises(sh.CaseError, match=r"^height: the heap's similarity shape is"):
+        fill(case, 0.1)
+    with pytest.raises(sh.CaseError, match=r"^roof_angle: needs a unit of angle"):
+        fill(case, 5.0, roof_angle=30)
+    with pytest.raises(sh.CaseError, match=r"^method: no exact similarity solution"):
+        fill(case.replace(source=[sh.Point([0.5, 0.0], 1.0)]), 5.0, method="exact")
+
+
+def test_the_wheat_silo_from_the_command_line():
+    """examples/cases/wheat_silo.toml: --height "20 m" and --height 20 agree; JSON in SI with its units map.
+
+    The hand figures: F = (50 t/h)/(780 kg/m³) = 0.017806 m³/s; c = F/(π · 3²) m/s; the mass is
+    780 kg/m³ × the stored volume.
+    """
+    run = lambda *args: subprocess.run(  # noqa: E731
+        [sys.executable, "-m", "siloheap.interfaces.cli", "fill", "examples/cases/wheat_silo.toml", *args, "--json"],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    quantity, number = run("--height", "20 m"), run("--height", "20")
+    assert quantity.returncode == 0, quantity.stderr
+    a, b = json.loads(quantity.stdout), json.loads(number.stdout)
+    assert a == b
+    assert a["method"] == "exact"
+    assert a["volume_rate"] == pytest.approx(50000 / 3600 / 780, rel=1e-14)
+    assert a["rise_speed"] == pytest.approx(a["volume_rate"] / (math.pi * 9), rel=1e-14)
+    assert a["stored_mass"] == pytest.approx(780 * a["stored_volume"], rel=1e-14)
+    assert a["units"]["time_to_full"] == "s" and a["units"]["stored_volume"] == "m^3" and a["units"]["stored_mass"] == "kg"
+    assert set(a["units"]) == set(a) - {"method", "units"}
+    bad = run("--height", "20 s")
+    assert bad.returncode == 2 and bad.stderr.strip() == "siloheap: error: height: must be a length (got '20 s')"
