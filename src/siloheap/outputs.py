@@ -33,6 +33,8 @@ __all__ = [
     "Residuals",
     "EvolutionMeta",
     "FillResult",
+    "SweepSummary",
+    "FitSummary",
     "OUTPUTS",
 ]
 
@@ -192,6 +194,40 @@ class EvolutionMeta(Output):
 
 
 @dataclass
+class SweepSummary(Output):
+    """``siloheap sweep SWEEP.toml --json``: what one call did to the sweep's store."""
+
+    points: int
+    skipped: int
+    run: int
+    failed: int
+    store: str
+    scheduler: str
+    workers: int
+    plot: str | None = optional()
+
+
+@dataclass
+class FitSummary(Output):
+    """``siloheap fit CASE SCAN.csv --json``: the material fitted to a scanned heap."""
+
+    alpha: float
+    alpha_interval: list
+    angle: float
+    angle_interval: list
+    rolling_length: float
+    rolling_length_interval: list
+    offset: float
+    offset_interval: list
+    confidence: float
+    residual_rms: float
+    points: int
+    method: str
+    evaluations: int
+    success: bool
+
+
+@dataclass
 class FillResult(Output):
     """``siloheap fill CASE --json``: the silo filled until the heap first touches the top.
 
@@ -229,5 +265,7 @@ OUTPUTS = {
     "similarity meta residuals": Residuals,
     "evolution meta": EvolutionMeta,
     "fill --json": FillResult,
+    "sweep --json": SweepSummary,
+    "fit --json": FitSummary,
 }
 

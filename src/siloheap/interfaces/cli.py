@@ -190,6 +190,12 @@ def build_parser():
     return parser
 
 
+def _scheduler_options(p, default):
+    p.add_argument("--scheduler", default=default, help=f"serial, local (a LocalCluster) or an address ({default})")
+    p.add_argument("--workers", type=_positive_int, help="processes of the LocalCluster (default: the cores allowed)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+
+
 def _outputs(p, command):
     suffixes = "|".join(OUT_SUFFIXES[command])
     p.add_argument("--out", help=f"save the result ({suffixes})")
@@ -594,6 +600,32 @@ def cmd_serve(args):
         raise
 
 
+def cmd_sweep(args):
+    from ..analyses.sweep import load_sweep, run_sweep, store_path
+
+    sweep, out = load_sweep(args.sweep), store_path(args.sweep, args.out)
+    if args.plot or args.plot_output:
+        _check_path("--plot", args.plot, PLOT_SUFFIXES, avoid=[("sweep file", args.sweep)])
+        _need_extra("--plot", "plot")
+        sweep.check_plot(args.plot, args.plot_output)
+    summary = run_sweep(sweep, out, scheduler=args.scheduler, workers=args.workers, progress=args.progress)
+    if args.plot:
+        from .figure_sweep import plot_sweep
+
+        summary.plot = str(plot_sweep(out, args.plot, output=args.plot_output))
+    _print(summary, args.json, f"sweep {args.sweep}: {summary.points - summary.failed} of {summary.points} points done")
+
+
+def cmd_fit(args):
+    from ..analyses.fit import fit_heap, read_scan
+    from ..problem.case import load_case
+
+    case = load_case(args.case)
+    result = fit_heap(case, *read_scan(args.scan, case.dim), args.method, args.scheduler, args.workers)
+    _print(result.summary(), args.json, f"fit of {args.scan} to the similarity heap of {args.case}")
+    return EXIT_OK if result.success else EXIT_FAILED
+
+
 def _load_result(path):
     """A saved result, or a one-line refusal naming the file."""
     import zipfile
@@ -619,6 +651,8 @@ COMMANDS = {
     "paper": cmd_paper,
     "view": cmd_view,
     "serve": cmd_serve,
+    "sweep": cmd_sweep,
+    "fit": cmd_fit,
 }
 
 
