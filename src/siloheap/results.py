@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SimilarityResult", "EvolutionResult", "load_result", "write_atomic"]
+__all__ = ["SimilarityResult", "EvolutionResult", "load_result", "write_atomic", "TEMPORARY_NAME_BYTES", "TEMPORARY_KEPT_BYTES"]
 
 
 def _umask():
@@ -28,8 +28,37 @@ def _umask():
     return mask
 
 
+#: A target name longer than this (in bytes) is shortened in its temporary's name: the
+#: temporary adds about 30 bytes to the name, and a file name may have 255 at most.
+TEMPORARY_NAME_BYTES = 128
+#: ... to its first characters that fit in this many bytes and a digest of the whole name.
+TEMPORARY_KEPT_BYTES = 64
+
+
 def _temporary_prefix(path):
-    return f".{path.name}.siloheap-"
+    """The start of a temporary's name for writes to ``path``: ``.NAME.siloheap-``.
+
+    A long NAME (more than TEMPORARY_NAME_BYTES bytes) becomes its first characters
+    and a digest of the whole name, so that a temporary of a target whose own name is
+    close to the file system's limit still fits under it, and stays unique to the target.
+    """
+    import hashlib
+
+    name = path.name
+    raw = os.fsencode(name)
+    if len(raw) > TEMPORARY_NAME_BYTES:
+        kept = ""
+        for char in name:
+            if len(os.fsencode(kept + char)) > TEMPORARY_KEPT_BYTES:
+                break
+            kept += char
+        name = f"{kept}~{hashlib.sha1(raw).hexdigest()[:12]}"
+    return f".{name}.siloheap-"
+
+
+def _temporary_suffix(path):
+    """The target's suffix, kept on the temporary (writers choose a format by it) unless unusually long."""
+    return path.suffix if len(os.fsencode(path.suffix)) <= 16 else ""
 
 
 def _remove_stale_temporaries(path):
@@ -60,7 +89,7 @@ def write_atomic(path, save):
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     _remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f"{_temporary_prefix(path)}{os.getpid()}.", suffix=path.suffix)
+    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f"{_temporary_prefix(path)}{os.getpid()}.", suffix=_temporary_suffix(path))
     os.close(fd)
     try:
         save(tmp)
@@ -208,6 +237,11 @@ class EvolutionResult(_Result):
         The triangles, for an evolution on a triangulation (no grid layout then).
     snapshot_t : ndarray, shape (k,), optional
     snapshot_u, snapshot_v : ndarray, shape (k, n), optional
+    u_mean, v_mean : ndarray, shape (n,), optional
+        A run that measured its rippling state (``unsettled = "statistics"``): the
+        time-mean heap (u − ct, minimum 0) and rolling layer (docs/stability.md §7).
+    u_rms, v_rms, u_low, u_high : ndarray, shape (n,), optional
+        The envelope: rms deviations from the means, and the range of u − ct − ū.
     meta : dict
     """
 
@@ -231,6 +265,12 @@ class EvolutionResult(_Result):
     snapshot_t: np.ndarray | None = None
     snapshot_u: np.ndarray | None = None
     snapshot_v: np.ndarray | None = None
+    u_mean: np.ndarray | None = None
+    v_mean: np.ndarray | None = None
+    u_rms: np.ndarray | None = None
+    v_rms: np.ndarray | None = None
+    u_low: np.ndarray | None = None
+    u_high: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
     kind = "evolution"
 

@@ -9,16 +9,27 @@
 * any other silo (disk, ellipse, annulus, polygon, an L-shape whose inner walls miss
   the lattice): a quality Delaunay mesh by Shewchuk's Triangle with wall vertices at
   most h apart and a mean edge of about h. A curved wall becomes the inscribed
-  polygon Ω_h.
+  polygon Ω_h. The silo's features must be at least h/100 (checked before Triangle is
+  called: :func:`siloheap.problem.validate.check_features`); Triangle works on the
+  silo scaled by a power of two (exact) to a size near 1 where its size is far from
+  1, and its own messages (it prints to the C-level standard output) are caught: a
+  failure is one line, :class:`~siloheap.errors.CaseError` naming ``silo``.
 
 Every mesh of a silo keeps its boundary facets (edges in 2D, end nodes in 1D) with the
 label of the part of the silo's boundary each lies on (:class:`MeshBoundary`);
 Triangle carries the labels as its segment markers.
 """
 
+import contextlib
+import math
+import os
+import sys
+import tempfile
+
 import numpy as np
 
 from ..errors import CaseError
+from ..problem import validate
 from ..problem.boundary import ON_BOUNDARY_RTOL, nearest_part
 from .grid import DIVIDE_RTOL, lattice_axes
 
@@ -31,6 +42,7 @@ __all__ = [
     "boundary_facets",
     "MIN_ANGLE",
     "AREA_FACTOR",
+    "UNSCALED_SIZES",
 ]
 
 #: Smallest angle, in degrees, Triangle is asked to keep.
@@ -39,6 +51,11 @@ MIN_ANGLE = 30.0
 #: Its quality triangles come out smaller than the bound; with 1.5 their mean edge
 #: is h (measured on disks: 1.01 h; without it, 0.82 h).
 AREA_FACTOR = 1.5
+#: Silos whose size (the bounding box's largest side) lies in this range go to Triangle
+#: as they are; others are scaled by a power of two to a size in [1, 2) and back, which
+#: is exact, so that Triangle's area bound (written in fixed-point notation) and its
+#: arithmetic see ordinary numbers.
+UNSCALED_SIZES = (2.0**-10, 2.0**10)
 
 
 class Mesh:
@@ -361,8 +378,7 @@ def courant_cells(shape, index):
 
 def _triangle_mesh(silo, h):
     """Triangle's quality mesh; each wall segment carries its part's position + 1 as marker."""
-    import triangle
-
+    validate.check_features(silo, h)
     loops = silo.boundary_loops(h)
     vertices, segments, start = [], [], 0
     for loop in loops:
@@ -380,8 +396,77 @@ def _triangle_mesh(silo, h):
     holes = silo.hole_points()
     if len(holes):
         geometry["holes"] = holes
-    max_area = AREA_FACTOR * np.sqrt(3.0) / 4.0 * h * h
+    lower, upper = silo.bounds()
+    size = float(np.max(upper - lower))
+    scale = 1.0 if UNSCALED_SIZES[0] <= size <= UNSCALED_SIZES[1] else 2.0 ** math.floor(math.log2(size))
+    if scale != 1.0:
+        geometry["vertices"] = geometry["vertices"] / scale
+        if len(holes):
+            geometry["holes"] = geometry["holes"] / scale
+    max_area = AREA_FACTOR * np.sqrt(3.0) / 4.0 * (h / scale) ** 2
     # Fixed-point notation: Triangle would read the "e" of 1e-05 as its -e switch.
-    out = triangle.triangulate(geometry, f"pq{MIN_ANGLE:g}a{max_area:.17f}Q")
+    out = _triangulate(geometry, f"pq{MIN_ANGLE:g}a{max_area:.17f}Q", h)
     boundary = MeshBoundary(parts, np.sort(out["segments"], axis=1), out["segment_markers"].ravel() - 1)
-    return Mesh(out["vertices"], out["triangles"].astype(np.int64), boundary)
+    return Mesh(out["vertices"] * scale, out["triangles"].astype(np.int64), boundary)
+
+
+def _triangulate(geometry, switches, h):
+    """triangle.triangulate with its C-level output caught; a failure is one CaseError naming ``silo``."""
+    import triangle
+
+    with _captured_stdout() as said:
+        try:
+            out = triangle.triangulate(geometry, switches)
+        except Exception as exc:  # Triangle's own failure ("Triangulation failed", ...)
+            failure = str(exc) or type(exc).__name__
+        else:
+            failure = None
+    if failure is None and ("triangles" not in out or len(out["triangles"]) == 0):
+        failure = "no triangles"
+    if failure is not None:
+        told = " ".join(" ".join(said).split())
+        detail = f"{failure}" + (f" ({told[:200]})" if told else "")
+        raise CaseError("silo", f"the mesher (Triangle) cannot mesh this silo at h = {h:g}: {detail}")
+    return out
+
+
+def _flush_c_streams():
+    """fflush(NULL): write out the C library's buffered output (a pipe's is flushed only when full)."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+@contextlib.contextmanager
+def _captured_stdout():
+    """Send the process's file descriptor 1 to a temporary file while the block runs.
+
+    Triangle writes its messages with C's printf, past Python's ``sys.stdout``; standard
+    output is reserved for the command's result (``--json``). Yields a list that holds,
+    once the block has run, the text written.
+    """
+    said = []
+    fd = 1  # C's stdout, whatever sys.stdout is
+    try:
+        saved = os.dup(fd)
+    except OSError:  # descriptor 1 closed: nothing can reach it
+        yield said
+        return
+    with tempfile.TemporaryFile() as sink:
+        if sys.stdout is not None:
+            try:
+                sys.stdout.flush()
+            except (OSError, ValueError):
+                pass
+        os.dup2(sink.fileno(), fd)
+        try:
+            yield said
+        finally:
+            _flush_c_streams()  # printf's buffer, before it can reach the real standard output
+            os.dup2(saved, fd)
+            os.close(saved)
+            sink.seek(0)
+            said.append(sink.read().decode("utf-8", "replace"))

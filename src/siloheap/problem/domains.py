@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from . import geometry, units
+from . import geometry, units, validate
 from .boundary import ON_BOUNDARY_RTOL, Arc, BoundaryPart, EndPoint, Segment, nearest_part
 
 __all__ = [
@@ -114,6 +114,31 @@ class Silo(schema.Table, ABC, family="silo", selector="shape"):
                 )
         return out
 
+    #: The key that places the silo in the plane (refused when the silo lies too far
+    #: from the origin for its size: :func:`siloheap.problem.validate.check_scale`).
+    placement_key: ClassVar[str] = "silo.center"
+
+    @abstractmethod
+    def lengths(self):
+        """The silo's given lengths, for the scale check.
+
+        Returns
+        -------
+        list of (str, float)
+            (key, value) pairs.
+        """
+
+    def features(self):
+        """The smallest features a mesh of the silo must resolve.
+
+        Returns
+        -------
+        list of (str, float, str)
+            (key, size, what it is) triples; empty where the silo is only ever
+            discretised on its own lattice (an interval).
+        """
+        return []
+
     @property
     def diameter(self):
         """Diameter of the bounding box."""
@@ -191,8 +216,14 @@ class Interval(Silo, kind="interval"):
     dim: ClassVar[int] = 1
     grid_aligned: ClassVar[bool] = True
 
+    placement_key: ClassVar[str] = "silo.length"
+
     def __post_init__(self):
         _set_length(self, "length")
+        validate.check_scale(self)
+
+    def lengths(self):
+        return [("silo.length", float(self.length))]
 
     def bounds(self):
         return np.array([0.0]), np.array([float(self.length)])
@@ -232,6 +263,15 @@ class Rectangle(Silo, kind="rectangle"):
         for k in range(2):
             _positive(size[k], f"silo.size[{k}]")
         object.__setattr__(self, "size", tuple(size.tolist()))
+        validate.check_scale(self)
+
+    placement_key: ClassVar[str] = "silo.size"
+
+    def lengths(self):
+        return [(f"silo.size[{k}]", float(self.size[k])) for k in range(2)]
+
+    def features(self):
+        return [("silo.size", float(min(self.size)), "the rectangle's shorter side")]
 
     def bounds(self):
         return np.zeros(2), np.array(self.size)
@@ -274,6 +314,13 @@ class Disk(Silo, kind="disk"):
     def __post_init__(self):
         _set_length(self, "radius")
         object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
+        validate.check_scale(self)
+
+    def lengths(self):
+        return [("silo.radius", float(self.radius))]
+
+    def features(self):
+        return [("silo.radius", float(self.radius), "the disk's radius")]
 
     def bounds(self):
         c = np.array(self.center)
@@ -316,6 +363,13 @@ class Ellipse(Silo, kind="ellipse"):
             _positive(axes[k], f"silo.semi_axes[{k}]")
         object.__setattr__(self, "semi_axes", tuple(axes.tolist()))
         object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
+        validate.check_scale(self)
+
+    def lengths(self):
+        return [(f"silo.semi_axes[{k}]", float(self.semi_axes[k])) for k in range(2)]
+
+    def features(self):
+        return [("silo.semi_axes", float(min(self.semi_axes)), "the ellipse's minor semi-axis")]
 
     def bounds(self):
         c, ab = np.array(self.center), np.array(self.semi_axes)
@@ -363,6 +417,16 @@ class Annulus(Silo, kind="annulus"):
                 "silo.inner_radius", f"must be smaller than silo.radius = {self.radius} (got {self.inner_radius})"
             )
         object.__setattr__(self, "center", tuple(_as_point(self.center, 2, "silo.center").tolist()))
+        validate.check_scale(self)
+
+    def lengths(self):
+        return [("silo.radius", float(self.radius)), ("silo.inner_radius", float(self.inner_radius))]
+
+    def features(self):
+        return [
+            ("silo.inner_radius", float(self.inner_radius), "the hole's radius"),
+            ("silo.inner_radius", float(self.radius - self.inner_radius), "the gap between the hole and the wall"),
+        ]
 
     def bounds(self):
         c = np.array(self.center)
@@ -420,7 +484,11 @@ class Polygon(Silo, kind="polygon"):
     clockwise: bool = field(init=False, default=False, repr=False)
     dim: ClassVar[int] = 2
 
+    placement_key: ClassVar[str] = "silo.vertices"
+
     def __post_init__(self):
+        if isinstance(self.vertices, (list, tuple, np.ndarray)):
+            validate.check_vertex_count(len(self.vertices), "silo.vertices")
         verts = units.points(self.vertices, 2, "silo.vertices", least=3)
         if not geometry.polygon_is_simple(verts):
             raise CaseError("silo.vertices", "the polygon must be simple (its edges may not cross or touch)")
@@ -429,6 +497,18 @@ class Polygon(Silo, kind="polygon"):
             verts = verts[::-1]
         object.__setattr__(self, "vertices", tuple(map(tuple, verts.tolist())))
         object.__setattr__(self, "clockwise", clockwise)
+        validate.check_scale(self)
+
+    def lengths(self):
+        lower, upper = self.bounds()
+        return [("silo.vertices", float(span)) for span in upper - lower]
+
+    def features(self):
+        edge, neck = validate.polygon_features(self._verts)
+        return [
+            ("silo.vertices", edge, "the polygon's shortest edge"),
+            ("silo.vertices", neck, "the polygon's narrowest neck (a vertex's distance to the nearest other edge)"),
+        ]
 
     def params(self):
         out = super().params()
@@ -488,6 +568,14 @@ class LShape(Polygon, kind="lshape"):
         verts = ((0, 0), (s, 0), (s, s / 2), (s / 2, s / 2), (s / 2, s), (0, s))
         object.__setattr__(self, "vertices", verts)
         super().__post_init__()
+
+    placement_key: ClassVar[str] = "silo.size"
+
+    def lengths(self):
+        return [("silo.size", float(self.size))]
+
+    def features(self):
+        return [("silo.size", float(self.size) / 2, "the L-shape's arm (half its size)")]
 
     def boundary_parts(self):
         return _polygon_parts(self._verts, LSHAPE_LABELS)

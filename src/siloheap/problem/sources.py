@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from . import geometry, units
+from . import geometry, units, validate
 
 __all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
 
@@ -299,14 +299,8 @@ class Ball(_Term, kind="ball"):
         if np.any(np.diff(path[:, 0]) <= 0):
             raise CaseError(f"{key}.path", "the times must increase strictly")
         self.path = path
-        # The ball must stay inside along the whole path: check it at points no
-        # further apart than a tenth of the radius.
-        for a, b in zip(path[:-1, 1:], path[1:, 1:]):
-            n = max(1, int(np.ceil(10 * np.linalg.norm(b - a) / self.radius)))
-            for s in np.linspace(0.0, 1.0, n + 1):
-                c = (1 - s) * a + s * b
-                if not silo.contains_ball(c, self.radius):
-                    raise CaseError(f"{key}.path", f"the ball leaves the silo near the centre {c.round(6).tolist()}")
+        # The ball must stay inside along the whole path (in bounded time).
+        validate.check_path_inside(silo, path[:, 1:], self.radius, f"{key}.path")
 
     def center_at(self, t):
         """The centre at time t, shape (d,)."""

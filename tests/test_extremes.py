@@ -1,0 +1,231 @@
+"""Inputs at the extremes (issue 23): refused up front with the key, or computed right.
+
+Each class of the issue has a test here: geometry the mesher cannot take (refused in
+relative terms before Triangle is called), Triangle's own output kept off standard
+output, scales solved by exact power-of-two scaling, long output names, bounded path
+sampling. Where a case is computed, the test checks it against mathematics: the mesh of
+a scaled polygon is the scaled mesh (exactly), and covers the polygon's own area.
+"""
+
+import ctypes
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import siloheap as sh
+from siloheap.discretisations import mesh as meshing
+from siloheap.problem import validate
+from siloheap.results import write_atomic
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "siloheap.interfaces.cli", *map(str, args)],
+        capture_output=True, text=True, timeout=120, cwd=cwd,
+    )  # fmt: skip
+
+
+def _refused(make, key):
+    with pytest.raises(sh.CaseError) as info:
+        make()
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{key}:"), message
+    return message
+
+
+# --- scale and placement ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "make, key",
+    [
+        (lambda: sh.Disk(1.0, (1e16, 1e16)), "silo.center"),  # was a segmentation fault in Triangle
+        (lambda: sh.Disk(1e200), "silo.radius"),  # its area overflows
+        (lambda: sh.Interval(1e200), "silo.length"),  # the inside tolerance of its sources was inf
+        (lambda: sh.Rectangle((1.0, 1e-120)), "silo.size[1]"),
+        (lambda: sh.Polygon([[1e12, 0], [1e12 + 1e-3, 0], [1e12, 1e-3]]), "silo.vertices"),
+        (lambda: sh.Annulus(1.0, 1e-150), "silo.inner_radius"),
+    ],
+)
+def test_scale_and_placement_beyond_floating_point_are_refused(make, key):
+    """Lengths outside [1e-100, 1e100] or a silo 1e8 of its sizes from the origin: one line naming the key."""
+    _refused(make, key)
+
+
+def test_a_far_but_resolvable_silo_is_taken():
+    """A disk 1e6 of its radii from the origin is accepted (its coordinates resolve 1e-10 of it)."""
+    silo = sh.Disk(1.0, (1e6, 0.0))
+    assert silo.area == pytest.approx(np.pi, rel=1e-15)
+
+
+def test_a_polygon_of_too_many_vertices_is_refused_before_its_simplicity_test():
+    """2001 vertices on a circle: refused by count at once (the O(k²) simplicity test is not run)."""
+    k = validate.MAX_VERTICES + 1
+    theta = 2 * np.pi * np.arange(k) / k
+    _refused(lambda: sh.Polygon(np.column_stack([np.cos(theta), np.sin(theta)]).tolist()), "silo.vertices")
+
+
+# --- features against h, before the mesher --------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "silo, key",
+    [
+        (sh.Annulus(1.0, 1e-6), "silo.inner_radius"),  # a tiny hole
+        (sh.Annulus(1.0, 1.0 - 1e-7), "silo.inner_radius"),  # a hole almost touching the wall
+        (sh.Ellipse((1.0, 1e-5)), "silo.semi_axes"),  # a needle: 2·10⁵ nodes at h = 0.1
+        (sh.Polygon([[0, 0], [1, 0], [1, 1e-7]]), "silo.vertices"),  # a sliver: minutes of meshing
+        (sh.Polygon([[0, 0], [1, 0], [1, 1], [0.5, 1], [0.5, 1e-6], [0.4, 1e-6], [0.4, 1], [0, 1]]), "silo.vertices"),
+    ],
+)
+def test_features_below_h_over_100_are_refused_before_triangle(silo, key):
+    """A feature narrower than h/100 needs triangles that small all along it: refused naming the key."""
+    message = _refused(lambda: meshing.mesh_silo(silo, 0.1), key)
+    assert "h/100" in message
+
+
+def test_polygon_features_are_its_shortest_edge_and_narrowest_neck():
+    """The comb's neck is the width of its slot, 1e-6; its shortest edge the slot's bottom, 0.1."""
+    comb = np.array([[0, 0], [1, 0], [1, 1], [0.5, 1], [0.5, 1e-6], [0.4, 1e-6], [0.4, 1], [0, 1]], dtype=float)
+    edge, neck = validate.polygon_features(comb)
+    assert edge == pytest.approx(0.1, rel=1e-12)
+    assert neck == pytest.approx(1e-6, rel=1e-9)
+
+
+@pytest.mark.parametrize("exponent", [-40, -12, 12, 40])
+def test_a_polygon_at_any_scale_meshes_as_the_scaled_unit_polygon(exponent):
+    """Triangle meshes the polygon scaled by 2^k exactly: the mesh of s·P at s·h is s times the mesh of P.
+
+    Exact solution: the mesh's area is |s·P| = s²·|P| (the polygon's own area, to round-off).
+    """
+    unit = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.6], [0.4, 1.0], [0.0, 0.7]]
+    scale = 2.0**exponent
+    reference = meshing.mesh_silo(sh.Polygon(unit), 0.2)
+    scaled_silo = sh.Polygon((np.array(unit) * scale).tolist())
+    scaled = meshing.mesh_silo(scaled_silo, 0.2 * scale)
+    assert np.array_equal(scaled.cells, reference.cells)
+    assert np.array_equal(scaled.points, reference.points * scale)
+    assert scaled.area == pytest.approx(scaled_silo.area, rel=1e-13)
+
+
+def test_tiny_polygon_similarity_is_exit_0_with_valid_json(tmp_path):
+    """A 1e-12 square with a point mass in the middle: the mesher takes it; `similarity --json` is valid JSON.
+
+    Exact relation: c = mass / |Ω| = 1 / 1e-24.
+    """
+    import json
+
+    case = tmp_path / "tiny.toml"
+    case.write_text(
+        '[silo]\nshape = "polygon"\nvertices = [[0, 0], [1e-12, 0], [1e-12, 1e-12], [0, 1e-12]]\n'
+        '[[source]]\nkind = "point"\nat = [5e-13, 5e-13]\nmass = 1.0\n[grid]\nh = 1e-13\n'
+    )
+    out = _cli("similarity", case, "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["c"] == pytest.approx(1e24, rel=1e-12)
+
+
+def test_triangle_output_is_kept_off_standard_output(capfd):
+    """C-level printf inside the mesher's guard reaches neither fd 1 nor the caller; the text is returned."""
+    libc = ctypes.CDLL(None)
+    with meshing._captured_stdout() as said:
+        libc.printf(b"Triangulation failed (a test message)\n")
+    out, _ = capfd.readouterr()
+    assert out == ""
+    assert "Triangulation failed" in said[0]
+
+
+def test_a_triangle_failure_is_one_case_error_naming_the_silo(monkeypatch):
+    """Triangle raising (and printing) becomes one CaseError line naming ``silo``, with its text."""
+    import triangle
+
+    def failing(geometry, switches):
+        ctypes.CDLL(None).printf(b"Triangle: internal error\n")
+        raise RuntimeError("Triangulation failed")
+
+    monkeypatch.setattr(triangle, "triangulate", failing)
+    message = _refused(lambda: meshing.mesh_silo(sh.Disk(1.0), 0.2), "silo")
+    assert "Triangulation failed" in message and "internal error" in message
+
+
+# --- command-line refusals: exit 2, one line, nothing on stdout ---------------------------------
+
+
+@pytest.mark.parametrize(
+    "silo",
+    [
+        'shape = "disk"\nradius = 1.0\ncenter = [1e16, 1e16]',
+        'shape = "annulus"\nradius = 1.0\ninner_radius = 0.9999999',
+        'shape = "ellipse"\nsemi_axes = [1.0, 1e-5]',
+    ],
+)
+def test_unmeshable_silos_are_exit_2_for_similarity(tmp_path, silo):
+    """`similarity --json`: exit 2, one line on stderr naming a silo key, empty stdout."""
+    case = tmp_path / "c.toml"
+    case.write_text(f'[silo]\n{silo}\n[[source]]\nkind = "uniform"\nintensity = 1.0\n[grid]\nh = 0.1\n')
+    out = _cli("similarity", case, "--json")
+    assert out.returncode == 2, out.stderr
+    assert out.stdout == ""
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("siloheap: error: silo."), out.stderr
+
+
+# --- output names -----------------------------------------------------------------------------
+
+
+def test_a_250_character_name_is_written_through_a_short_temporary(tmp_path):
+    """The temporary of a 250-character target fits in 255 bytes; the file arrives whole, nothing is left."""
+    target = tmp_path / ("a" * 246 + ".npz")
+    seen = []
+
+    def save(tmp):
+        seen.append(os.path.basename(tmp))
+        np.savez(tmp, x=np.arange(3.0))
+
+    write_atomic(target, save)
+    assert len(seen[0].encode()) <= 255 and seen[0].endswith(".npz")
+    assert np.array_equal(np.load(target)["x"], np.arange(3.0))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [target.name]
+
+
+def test_a_300_character_output_name_is_refused_up_front(tmp_path, write_case):
+    """`evolve --out` with a 300-byte name: exit 2 naming --out, before any computation, no file left."""
+    case = write_case('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "uniform"\nintensity = 1.0\n'
+                      '[grid]\nh = 0.1\n')  # fmt: skip
+    out = _cli("evolve", case, "--out", "a" * 296 + ".npz", cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stderr.startswith("siloheap: error: --out:") and len(out.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["case.toml"]
+
+
+# --- size guards --------------------------------------------------------------------------------
+
+
+def test_a_tiny_moving_ball_is_checked_in_bounded_time(monkeypatch):
+    """Radius 1e-6 along a 0.57-long path: at most MAX_PATH_SAMPLES centres, each ball widened.
+
+    Exact: the path (0.3, 0.3) → (0.7, 0.7) keeps 0.3 from every wall, so the ball is inside.
+    """
+    calls = []
+    original = sh.Rectangle.contains_ball
+
+    def counting(self, center, radius):
+        calls.append(radius)
+        return original(self, center, radius)
+
+    monkeypatch.setattr(sh.Rectangle, "contains_ball", counting)
+    ball = sh.Ball(None, radius=1e-6, intensity=1.0, path=[[0, 0.3, 0.3], [5, 0.7, 0.7]])
+    ball.validate(sh.Rectangle((1.0, 1.0)), "source[0]")
+    assert len(calls) <= validate.MAX_PATH_SAMPLES + 1
+    assert min(calls) > 1e-6  # widened by half the spacing of the centres checked
+
+
+def test_a_moving_ball_leaving_the_silo_is_still_caught_with_capped_samples():
+    """Radius 1e-6 along a path that ends 1e-7 outside the wall x = 1: refused naming the path."""
+    silo = sh.Rectangle((1.0, 1.0))
+    ball = sh.Ball(None, radius=1e-6, intensity=1.0, path=[[0, 0.3, 0.5], [5, 1.0 - 9e-7, 0.5]])
+    _refused(lambda: ball.validate(silo, "source[0]"), "source[0].path")
