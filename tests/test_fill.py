@@ -161,3 +161,39 @@ def test_the_wheat_silo_from_the_command_line():
     assert set(a["units"]) == set(a) - {"method", "units"}
     bad = run("--height", "20 s")
     assert bad.returncode == 2 and bad.stderr.strip() == "siloheap: error: height: must be a length (got '20 s')"
+
+
+def test_the_evolution_from_an_empty_silo_fills_as_the_similarity_shape_says():
+    """A central ball on (0, 2), ℓ = 0.1: the evolution until u first reaches H against the exact fill.
+
+    Mass balance: the stored volume is F t (all that was poured). Measured at h = 0.02: the stored
+    volumes differ by 6.8e-4 (H = 1), 3.1e-4 (H = 2), 1.1e-4 (H = 4) relative — the transient's
+    part shrinks as the silo gets taller — and the heap at the wall by under h/10.
+    """
+    case = sh.Case(silo=sh.Interval(2.0), source=[sh.Ball([1.0], 0.1, 0.01)], h=0.02,
+                   material=sh.Material(alpha=0.5, beta=0.1, gamma=1.0))
+    similarity, evolution = fill(case, 2.0), fill(case, 2.0, method="evolution")
+    assert evolution.method == "evolution" and evolution.steps > 0
+    assert evolution.stored_volume == pytest.approx(evolution.volume_rate * evolution.time_to_full, rel=1e-12)
+    assert abs(evolution.stored_volume / similarity.stored_volume - 1) < 1e-3
+    assert abs(evolution.wall_height_min - similarity.wall_height_min) < 0.1 * case.h
+    assert evolution.touch_point[0] == pytest.approx(1.0, abs=case.h)
+
+
+def test_fill_evolve_on_the_command_line(tmp_path):
+    """``siloheap fill --evolve`` on a dimensionless interval: the evolution's numbers, no units map.
+
+    Mass balance: stored_volume = volume_rate × time_to_full.
+    """
+    case = tmp_path / "bay.toml"
+    case.write_text(
+        '[silo]\nshape = "interval"\nlength = 2.0\n[material]\nalpha = 0.5\nbeta = 0.1\ngamma = 1.0\n'
+        '[[source]]\nkind = "ball"\ncenter = [1.0]\nradius = 0.1\nintensity = 0.01\n[grid]\nh = 0.05\n'
+        '[evolution]\nbackend = "numpy"\n'  # 41 nodes: no need to compile the kernel in a new process
+    )
+    run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", str(case), "--height", "1", "--evolve",
+                          "--json"], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    assert result["method"] == "evolution" and "units" not in result and result["steps"] > 0
+    assert result["stored_volume"] == pytest.approx(result["volume_rate"] * result["time_to_full"], rel=1e-12)

@@ -26,7 +26,9 @@ becomes the cone of slope α and A → πR²·R·α/3, the engineers' cone formu
 The shape U comes from the exact formulas where they exist (an interval; a disk with a
 source radially symmetric about its centre: docs/method.md §3), integrated by
 Gauss–Legendre panels, and from the true finite-element similarity solution elsewhere;
-``method`` says which.
+``method`` says which. ``method="evolution"`` (``siloheap fill --evolve``) instead runs the
+evolution from the empty silo until u first reaches T at a node, and reads the same
+numbers off that state (the similarity shape is then not assumed: docs/units.md §3).
 
 References
 ----------
@@ -44,14 +46,20 @@ from ..problem.boundary import nearest_part, require_kinds
 from ..problem.domains import Disk, Interval
 from ..problem import units as _units
 
-__all__ = ["fill", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS"]
+__all__ = ["fill", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER", "T_MAX_FACTOR"]
 
-FILL_METHODS = ("auto", "exact", "fe")
+FILL_METHODS = ("auto", "exact", "fe", "evolution")
 #: Panels of the Gauss–Legendre quadrature of the exact profiles over the interval or
 #: the radius (refined at the source's breakpoints): ∫U and ∫V to about 1e-10 relative.
 QUADRATURE_PANELS = 2048
 #: Gauss points per panel.
 QUADRATURE_POINTS = 8
+#: An evolution's wall nodes: those within this many h of the wall (the first layer of
+#: a staircase grid lies within h/√2 of a curved wall).
+WALL_LAYER = 0.75
+#: An evolution fills for at most this many times |volume below the top| / F: the heap
+#: touches the top before the silo could hold all it was poured.
+T_MAX_FACTOR = 1.5
 
 
 class _Profile(NamedTuple):
@@ -157,10 +165,25 @@ def _has_exact(case):
 
 
 def _length(value, case, key):
-    """A height in the case's length unit: a quantity (a case in units) or a number."""
-    if isinstance(value, str) and case.units is None:
-        raise CaseError(key, f"the case has no units: give a number in its own length unit (got {value!r})")
+    """A height in the case's length unit: a quantity (a case in units) or a number (also as text: "20")."""
+    if isinstance(value, str):
+        try:
+            return _units.number(float(value), key)
+        except ValueError:
+            pass
+        if case.units is None:
+            raise CaseError(key, f"the case has no units: give a number in its own length unit (got {value!r})")
     return _units.number(value, key, kind="length")
+
+
+def labelled(result):
+    """The keys and values of a :class:`~siloheap.outputs.FillResult` as text, each number with its unit."""
+    units = result.units or {}
+    return {
+        key: f"{value:.6g} {units[key]}".rstrip() if isinstance(value, float) and key in units else value
+        for key, value in result.to_dict().items()
+        if key != "units"
+    }
 
 
 def _labels(case):
@@ -200,10 +223,10 @@ def fill(case, height, roof_angle=None, method="auto"):
     roof_angle : str, optional
         θ with units ("30 deg"): a conical roof rising from the wall at H, T = H + tan θ · d.
         None (default): a flat top at H.
-    method : {"auto", "exact", "fe"}
+    method : {"auto", "exact", "fe", "evolution"}
         The similarity shape from the exact formulas (an interval; a disk with a source
-        symmetric about its centre) or from the true finite elements. ``auto``: exact
-        where it exists, finite elements elsewhere.
+        symmetric about its centre) or from the true finite elements, or the evolution
+        from the empty silo. ``auto``: exact where it exists, finite elements elsewhere.
 
     Returns
     -------
@@ -224,6 +247,8 @@ def fill(case, height, roof_angle=None, method="auto"):
     tan_theta = 0.0 if roof_angle is None else _roof_slope(roof_angle)
     if method not in FILL_METHODS:
         raise CaseError("method", f"must be one of {', '.join(FILL_METHODS)} (got {method!r})")
+    if method == "evolution":
+        return _by_evolution(case, H, tan_theta, roof_angle)
     if method == "auto":
         method = "exact" if _has_exact(case) else "fe"
     if method == "exact" and not _has_exact(case):
@@ -271,4 +296,72 @@ def _result(case, p, H, tan_theta, roof_angle):
         rise_speed=p.rate / p.area,
         volume_rate=p.rate,
         units=_labels(case),
+    )
+
+
+def _top_distance_integral(case):
+    """∫ d over the silo (d the distance to the wall), by P1 on the silo's triangulation."""
+    from ..discretisations.mesh import mesh_silo
+
+    mesh = mesh_silo(case.silo, case.h)
+    return float(mesh.basis_integrals() @ nearest_part(case.silo.boundary_parts(), mesh.points)[1])
+
+
+def _by_evolution(case, H, tan_theta, roof_angle):
+    """The evolution from the empty silo until the standing layer first reaches the top at a node."""
+    from ..evolution.loop import Evolution
+    from ..evolution.trackers import Tracker
+
+    class Filling(Evolution):
+        """The evolution with no similarity stop: it runs until the heap touches the top."""
+
+        def stop_rules(self):
+            return []
+
+    class TouchTop(Tracker):
+        """Stop ("full") at the first step where u ≥ T at a node; keep the rolling layer's volume."""
+
+        def __init__(self, top):
+            self.top, self.rolling = top, math.nan
+
+        def handle(self, evolution, state):
+            return "full" if np.max(evolution.stepper.to_nodes(state.u) - self.top) >= 0 else None
+
+        def finalize(self, evolution, state, reason):
+            self.rolling = float(evolution.stepper.mass(np.zeros_like(state.u), state.v))
+
+    d_integral = tan_theta and _top_distance_integral(case)
+    geometric = case.silo.area * H + tan_theta * d_integral
+    evolution = Filling(case)
+    stepper = evolution.stepper
+    evolution.options = evolution.options.replace(t_max=T_MAX_FACTOR * geometric / stepper.mass_rate(0.0))
+    d = nearest_part(case.silo.boundary_parts(), stepper.points)[1]
+    touch = TouchTop(H + tan_theta * d)
+    result = evolution.run(trackers=[touch])
+    if result.meta["stop"] != "full":
+        raise CaseError("height", f"the heap did not reach the top by t = {result.t:.6g} (stop: {result.meta['stop']})")
+    u = result.u
+    stored = result.poured
+    wall = u[d <= WALL_LAYER * case.h]
+    first = int(np.argmax(u - touch.top))
+    density = case.material.bulk_density
+    return FillResult(
+        method="evolution",
+        height=H,
+        roof_angle=0.0 if roof_angle is None else math.degrees(math.atan(tan_theta)),
+        time_to_full=result.t,
+        stored_volume=stored,
+        stored_mass=None if density is None else stored * density,
+        effective_capacity=stored / geometric,
+        geometric_volume=geometric,
+        air_volume=geometric - stored,
+        rolling_volume=touch.rolling,
+        wall_height_min=float(np.min(wall)),
+        wall_height_max=float(np.max(wall)),
+        height_range=float(np.max(u) - np.min(u)),
+        touch_point=stepper.points[first].tolist(),
+        rise_speed=result.c,
+        volume_rate=result.c * stepper.area,
+        units=_labels(case),
+        steps=result.steps,
     )
