@@ -41,7 +41,7 @@ import numpy as np
 
 import siloheap as sh
 from siloheap.evolution.grid import kernels, scheme
-from siloheap.threads import ThreadPolicy
+from siloheap.threads import ThreadPolicy, worth_threads
 
 #: Bytes a node update must move: u, v, f read (doubles), mask read (byte), u, v written.
 BYTES_PER_UPDATE = 3 * 8 + 1 + 2 * 8
@@ -182,7 +182,7 @@ def measure(n, seconds, numpy_twin=False):
     spans = kernels.open_spans(mask)
     pool = numba.get_num_threads()
     nodes = u.size
-    stepper.policy = ThreadPolicy(kernels.worth_threads(stepper.shape))  # a fresh automatic policy
+    stepper.policy = ThreadPolicy(worth_threads(u.size, u.shape[0]))  # a fresh automatic policy
     # Warmed as in any run past its first seconds: the probes, every 64 steps at first,
     # are then REPROBE_MAX apart or as their budget allows (docs/performance.md §1).
     for _ in range(min(WARM_STEPS, int(WARM_WORK / u.size))):
@@ -193,8 +193,8 @@ def measure(n, seconds, numpy_twin=False):
     calls = {
         "streams 1": lambda: _streams_serial(u, v, f, mask, 0.1, u1, v1),
         f"streams {pool}": lambda: _streams_parallel(u, v, f, mask, 0.1, u1, v1),
-        "kernel 1": lambda: kernels.step_serial(*args, spans),
-        f"kernel {pool}": lambda: kernels.step_parallel(pool, *args, spans),
+        "kernel 1": lambda: kernels.step(1, *args, spans),
+        f"kernel {pool}": lambda: kernels.step(pool, *args, spans),
         "step 1": lambda: serial.step(u, v, 0.0, dt, u1, v1),
         "step auto": lambda: stepper.step(u, v, 0.0, dt, u1, v1),
     }

@@ -32,8 +32,7 @@ import numpy as np
 from bench_fd import square_case  # benchmarks/ is the script's directory
 
 import siloheap as sh
-from siloheap.evolution.grid import kernels
-from siloheap.threads import ThreadPolicy
+from siloheap.threads import ThreadPolicy, worth_threads
 
 MODES = ("serial", "fixed", "auto")
 
@@ -53,7 +52,7 @@ def busy_process(count=1):
 
 
 def policy(mode, shape):
-    work = kernels.worth_threads(shape)
+    work = worth_threads(shape[0] * shape[1], shape[0])
     if mode == "serial":
         return ThreadPolicy(work, threads=1)
     if mode == "fixed":

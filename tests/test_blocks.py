@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.evolution.grid import kernels
 from siloheap.evolution.control import TimeStepController
 from siloheap.evolution.state import State
 from siloheap.evolution.grid.stepper import GridStepper
@@ -145,7 +144,7 @@ def test_a_negative_rolling_layer_is_left_to_the_loop():
     v[0, 10] = -0.5
     controller = TimeStepController(0.5, [1e9], 1e9)
     n, steps = stepper.block(u, v, np.empty_like(u), np.empty_like(v), 0.0, 100.0, 0.0, 1e9, controller, Horizon(), 10)
-    assert n == 0 and kernels.BLOCK_ENDS[stepper._block[1]] == "redo" and steps["t"].size == 0
+    assert n == 0 and stepper.block_end == "redo" and steps["t"].size == 0
     with pytest.raises(sh.EvolutionError, match="negative rolling layer"):
         evolution.run(state=State(u, v))
 

@@ -104,8 +104,8 @@ def test_serial_and_parallel_with_spans_equal_numpy(shape, kind, transport):
     outs = []
     runs = (
         scheme.step_numpy,
-        lambda *a: kernels.step_serial(*a, kernels.open_spans(mask)),
-        lambda *a: kernels.step_parallel(2, *a, kernels.open_spans(mask)),
+        lambda *a: kernels.step(1, *a, kernels.open_spans(mask)),
+        lambda *a: kernels.step(2, *a, kernels.open_spans(mask)),
     )
     for step in runs:
         u_out, v_out = np.full(shape, np.nan), np.full(shape, np.nan)
@@ -151,8 +151,8 @@ def test_non_finite_values_beside_walls_are_reported():
     params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3)
     runs = (
         scheme.step_numpy,
-        lambda *a: kernels.step_serial(*a, spans),
-        lambda *a: kernels.step_parallel(2, *a, spans),
+        lambda *a: kernels.step(1, *a, spans),
+        lambda *a: kernels.step(2, *a, spans),
     )
     bad_values = [("u", np.inf), ("u", -np.inf), ("u", np.nan), ("v", np.nan), ("v", -np.inf), ("v", np.inf)]
     for (j, i), (name, value) in zip(nodes[:: len(nodes) // 6], bad_values):

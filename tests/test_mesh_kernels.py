@@ -19,11 +19,17 @@ from siloheap.evolution.mesh import kernels as mesh_kernels
 from siloheap.solutions.exact import similarity_radial
 from siloheap.evolution.mesh.kernels import DualArrays, StepStats
 from siloheap.evolution.mesh.stepper import MeshStepper
+from siloheap.threads import PARALLEL_MIN_NODES, worth_threads
 
 ROUNDOFF = 1e-12
 #: The evolution's default fraction of the stability bound.
 SAFETY = 0.4
 TOL = 1e-3
+
+
+def mesh_stepper(silo, h, source, material=None):
+    """The mesh stepper of the case (silo, source, h, material: α = β = γ = 1 by default)."""
+    return MeshStepper(sh.Case(silo=silo, source=source, h=h, material=material or sh.Material()))
 
 
 def relax(stepper, tol=TOL, safety=SAFETY, t_max=200.0, max_steps=None, watch=None):
@@ -104,7 +110,7 @@ def test_numba_equals_numpy(name):
     arrays = DualArrays.from_dual(dual)
     n = dual.n_nodes
     step = mesh_kernels.numba_step(n)
-    assert (step is mesh_kernels._step_parallel) == (n >= mesh_kernels.PARALLEL_MIN_NODES)
+    assert (step is mesh_kernels._step_parallel) == (n >= PARALLEL_MIN_NODES)
     u, v, f = _random_state(dual, seed=n)
     outs = []
     for kernel in (mesh_kernels.step_numpy, step):
@@ -275,7 +281,7 @@ def test_mass_balance_and_positivity_at_the_bound(name, material):
     min v exactly 0 where no grain has arrived yet; under the ellipse's uniform rain 0.05 max v), and
     the mass rate is ∫_{Ω_h} f, the load vector's sum."""
     silo, terms = SHAPES[name]
-    stepper = MeshStepper(silo, 0.05, terms, material)
+    stepper = mesh_stepper(silo, 0.05, terms, material)
     watch = Balance()
     run = relax(stepper, safety=1.0, max_steps=400, watch=watch)
     assert run["steps"] == 400
@@ -291,7 +297,7 @@ def test_uniform_rain_gives_the_same_rate_everywhere():
     control-volume mean, so the silo fills flat: no transport, v_t = f − γα v, v = 0.3 (1 − e^{−t}) →
     V = c/(γα) = 0.3 at t = 30 (e^{−30} = 1e-13), and δu is uniform. (The spread criterion alone would
     stop this run after its first step, which is already uniform.)"""
-    stepper = MeshStepper(sh.Annulus(1.0, 0.35), 0.1, [sh.Uniform(0.3)])
+    stepper = mesh_stepper(sh.Annulus(1.0, 0.35), 0.1, [sh.Uniform(0.3)])
     np.testing.assert_allclose(stepper.source_rate(0.0), 0.3, rtol=1e-13)
     run = relax(stepper, tol=-1.0, t_max=30.0)
     np.testing.assert_allclose(run["v"], 0.3, rtol=1e-9)
@@ -305,7 +311,7 @@ def test_moving_inlet_is_reintegrated_every_step():
     reach; the centre of mass of the rate follows the path, its total stays I π r² (to the load
     quadrature, 2e-4 measured at h = 0.05), and mass = poured to round-off."""
     ball = sh.Ball(None, 0.15, 1.0, path=[[0.0, -0.4, 0.0], [1.0, 0.4, 0.0]])
-    stepper = MeshStepper(sh.Disk(1.0), 0.05, [ball])
+    stepper = mesh_stepper(sh.Disk(1.0), 0.05, [ball])
     assert not stepper.static
     for t, x in ((0.0, -0.4), (0.5, 0.0), (1.0, 0.4), (3.0, 0.4)):
         rate = stepper.source_rate(t)
@@ -322,29 +328,33 @@ def test_time_dependent_function_source():
     """f(x, t) = (1 + t)(1 + x): its load at time t is integrated at that time; the mass rate is
     (1 + t) ∫_{Ω_h} (1 + x) = (1 + t)(|Ω_h| + ∫ x), exact for the linear integrand."""
     term = sh.Function(lambda x, t: (1.0 + t) * (1.0 + x[:, 0]), time_dependent=True)
-    stepper = MeshStepper(sh.Disk(0.5), 0.1, [term])
+    stepper = mesh_stepper(sh.Disk(0.5), 0.1, [term])
     first_moment = stepper.volume @ stepper.points[:, 0]  # ∫ x = Σ |C_i| x_i for P1 (lumped, exact)
     for t in (0.0, 0.5, 2.0):
         assert stepper.mass_rate(t) == pytest.approx((1 + t) * (stepper.area + first_moment), rel=1e-12)
 
 
 def test_stepper_from_a_case_and_its_errors():
-    """A case gives the silo, h, source and material; a 1D silo, a missing source and a bad backend are
-    refused with a message naming the key."""
+    """A case gives the silo, h, source and material, its options the backend; a 1D silo, the paper's
+    variants, a missing source and a bad backend are refused with a message naming the key."""
     case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0, 0], 0.3, 1.0)], h=0.1, material=sh.Material(1, 2, 3))
-    stepper = MeshStepper(case)
+    stepper = MeshStepper(case, case.evolution)
+    assert stepper.name == "mesh" and MeshStepper.suits(case)
     assert stepper.material == case.material and stepper.h == 0.1
     assert stepper.shape == (stepper.n_active,) and stepper.points.shape == (stepper.n_active, 2)
     assert stepper.area == pytest.approx(stepper.volume.sum(), rel=1e-14)
     u, v = stepper.initial_state()
     assert stepper.mass(u, v) == 0 and u.shape == stepper.shape
     assert stepper.first_rate == pytest.approx(2.0 * stepper.inv_altitude)
+    assert MeshStepper(case, case.evolution.replace(backend="numpy")).policy is None
     with pytest.raises(sh.CaseError, match="2D silo"):
-        MeshStepper(sh.Interval(1.0), 0.1, [sh.Uniform(1.0)])
+        MeshStepper(sh.Case(silo=sh.Interval(1.0), source=[sh.Uniform(1.0)], h=0.1))
+    with pytest.raises(sh.CaseError, match="discretisation"):
+        MeshStepper(case, sh.EvolutionOptions(slope="maxabs"))
     with pytest.raises(sh.CaseError, match="source"):
-        MeshStepper(sh.Disk(1.0), 0.1)
+        MeshStepper(case.replace(source=[]))
     with pytest.raises(sh.CaseError, match="backend"):
-        MeshStepper(case, backend="fortran")
+        MeshStepper(case, case.evolution.replace(backend="fortran"))
 
 
 # -- the disk: stopping times and errors against the radial exact solution -----------------------------
@@ -361,7 +371,7 @@ def disk_run(h, t_end=None, source=CENTRAL_BALL):
     solution at every node, wall nodes included (cached)."""
     key = (h, t_end, tuple(term.intensity for term in source))
     if key not in _RUNS:
-        stepper = MeshStepper(DISK, h, source)
+        stepper = mesh_stepper(DISK, h, source)
         run = relax(stepper) if t_end is None else relax(stepper, tol=-1.0, t_max=t_end)
         r = np.linalg.norm(stepper.points, axis=1)
         U, V, c = similarity_radial(stepper.source, 1.0, np.zeros(2), stepper.material, r)
@@ -488,12 +498,12 @@ def test_serial_and_parallel_mesh_steps_are_the_same_bits():
     case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.2, 0.1], 0.3, 1.0)], h=0.0125)
     stepper = MeshStepper(case)
     n = stepper.n_active
-    assert mesh_kernels.worth_threads(n) and stepper.policy.parallel
+    assert worth_threads(n, n) and stepper.policy.parallel
     u, v, f = _random_state(stepper.dual, seed=3)
     outs = []
-    for run in (mesh_kernels.step_serial, lambda *a: mesh_kernels.step_parallel(2, *a)):
+    for threads in (1, 2):
         u_out, v_out, stats = np.empty(n), np.empty(n), np.empty(mesh_kernels.N_STATS)
-        run(u, v, f, stepper.arrays, 1.0, 1.0, 1.0, 1e-3, u_out, v_out, stats)
+        mesh_kernels.step(threads, u, v, f, stepper.arrays, 1.0, 1.0, 1.0, 1e-3, u_out, v_out, stats)
         outs.append((u_out, v_out, stats))
     for a, b in zip(*outs):
         np.testing.assert_array_equal(a, b)

@@ -166,7 +166,7 @@ def test_numba_num_threads_is_respected():
         "case = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=1 / 200)\n"
         "ev = sh.Evolution(case, case.evolution.replace(max_steps=30))\n"
         "calls = []\n"
-        "kernels.step_parallel = lambda *a: calls.append(a[0])\n"
+        "kernels.step.parallel = lambda *a: calls.append(a)\n"
         "ev.run()\n"
         "print(ev.stepper.policy.adaptive, ev.stepper.policy.threads, len(calls))\n"
     )
@@ -202,9 +202,9 @@ def test_serial_and_parallel_steps_are_identical(transport):
     params = kernels.step_parameters(10.0, 10.0, 0.9, 1.3, 0.7, 1e-3, transport, 0)
     spans = kernels.open_spans(mask)
     outs = []
-    for run in (lambda *a: kernels.step_serial(*a), lambda *a: kernels.step_parallel(2, *a)):
+    for threads in (1, 2):
         u1, v1, stats = np.empty(shape), np.empty(shape), np.empty((shape[0] + 1, kernels.N_STATS))
-        run(u, v, f, mask, iex, iey, params, u1, v1, stats, spans)
+        kernels.step(threads, u, v, f, mask, iex, iey, params, u1, v1, stats, spans)
         outs.append((u1, v1, stats))
     for a, b in zip(*outs):
         assert np.array_equal(a, b)
@@ -216,7 +216,7 @@ def test_adaptive_run_equals_serial_run():
     case = sh.Case(silo=sh.LShape(1.0), source=[sh.Ball([0.25, 0.75], 0.1, 1.0)], h=1 / 160)
     options = case.evolution.replace(max_steps=200)
     serial = sh.Evolution(case, options)
-    assert isinstance(serial.stepper, GridStepper) and kernels.worth_threads(serial.stepper.shape)
+    assert isinstance(serial.stepper, GridStepper) and serial.stepper.policy.parallel
     serial.stepper.policy = ThreadPolicy(True, threads=1)
     alternating = sh.Evolution(case, options)
     count = [0]

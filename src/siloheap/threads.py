@@ -1,4 +1,4 @@
-"""How many threads the grid step uses: chosen from the work and the cores actually free.
+"""How many threads a compiled step uses: chosen from the work and the cores actually free.
 
 A parallel step pays for a barrier at its end: every thread must finish its rows before
 the step returns. On an idle machine that costs a few microseconds and two threads beat
@@ -27,7 +27,10 @@ two (docs/performance.md). No fixed rule knows which case holds, nor for how lon
 
 A serial and a parallel step compute the same numbers bit for bit (the rows and their
 statistics are the same code, the grid's reduction is serial): the choice changes the
-time, never the result, so runs stay deterministic.
+time, never the result, so runs stay deterministic. Every compiled kernel with both builds
+is a :class:`Threaded` pair, called with the count the policy chose; work below
+:data:`PARALLEL_MIN_NODES` nodes is not worth threads at all (:func:`worth_threads`), on the
+grid and on the mesh alike.
 
 References
 ----------
@@ -48,6 +51,9 @@ __all__ = [
     "serial_blas",
     "with_serial_blas",
     "on_threads",
+    "Threaded",
+    "worth_threads",
+    "PARALLEL_MIN_NODES",
     "PROBE_STEPS",
     "WARMUP_STEPS",
     "ABORT_FACTOR",
@@ -60,6 +66,9 @@ __all__ = [
     "SWITCH_MARGIN",
 ]
 
+#: Work of fewer nodes than this runs the serial kernel: starting threads would cost
+#: more than the step (the grid's and the mesh's alike).
+PARALLEL_MIN_NODES = 16384
 #: Timed steps per candidate in a probe (their median is its time per step).
 PROBE_STEPS = 4
 #: Untimed steps after each switch of thread count: threads waking up, caches refilling.
@@ -141,6 +150,46 @@ def on_threads(threads, function, *args):
         return function(*args)
     finally:
         numba.set_num_threads(previous)
+
+
+def worth_threads(nodes, parts):
+    """Whether a step over ``nodes`` nodes, in ``parts`` independent parts, is worth threads at all.
+
+    At least :data:`PARALLEL_MIN_NODES` nodes, and more than one part to share out (the
+    grid's rows: a 1D grid runs serial; the mesh's nodes).
+    """
+    return nodes >= PARALLEL_MIN_NODES and parts > 1
+
+
+class Threaded:
+    """A compiled kernel in its serial and its parallel build, called with a thread count.
+
+    ``kernel(threads, *args)`` runs ``serial(*args)`` on the calling thread when
+    ``threads`` is 1, else ``parallel(*args)`` on that many threads of numba's pool
+    (:func:`on_threads`). The two builds compute the same numbers bit for bit (the same
+    chunks, reduced in the same order), so that a :class:`ThreadPolicy` may switch
+    between them at any call.
+
+    Parameters
+    ----------
+    serial, parallel : callable
+        The compiled builds (numba dispatchers), with the same arguments.
+    """
+
+    __slots__ = ("serial", "parallel")
+
+    def __init__(self, serial, parallel):
+        self.serial = serial
+        self.parallel = parallel
+
+    def __call__(self, threads, *args):
+        if threads == 1:
+            return self.serial(*args)
+        return on_threads(threads, self.parallel, *args)
+
+    def for_work(self, parallel):
+        """The build a call without a thread count takes: the parallel one for work worth threads."""
+        return self.parallel if parallel else self.serial
 
 
 def numba_threads():

@@ -41,13 +41,15 @@ from .. import interrupts
 from ..errors import CaseError, EvolutionError
 from ..outputs import EvolutionMeta
 from ..results import EvolutionResult
-from .control import TimeStepController
+from .control import ACCEPTED, FAILED, TimeStepController, rate_for_step, settled_rate
 from ..problem.options import SAFETY, EvolutionOptions
 from .state import State
 from .grid.stepper import GridStepper
+from .mesh.stepper import MeshStepper
+from .stats import step_measures
 from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps, Tracker
 
-__all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "SAFETY", "NEGATIVE_RTOL"]
+__all__ = ["EvolutionOptions", "State", "Evolution", "evolve", "make_stepper", "STEPPERS", "SAFETY", "NEGATIVE_RTOL"]
 
 #: The stop reasons of a run that did not settle into a similarity state.
 UNSETTLED = ("unstable",)
@@ -55,29 +57,27 @@ UNSETTLED = ("unstable",)
 NEGATIVE_RTOL = 1e-12
 
 
+#: The discretisations, in the order ``discretisation = "auto"`` asks them whether they suit a case.
+STEPPERS = (GridStepper, MeshStepper)
+
+
 def make_stepper(case, options):
     """The stepper of the discretisation the options ask for (docs/mesh-evolution.md).
 
-    ``auto``: the Cartesian grid where the silo's walls lie on grid lines (interval,
-    rectangle, L-shape), finite volumes on the silo's triangulation elsewhere — a
-    curved wall is then a wall, not a staircase.
+    ``options.discretisation`` names it (a stepper's ``name``); ``auto`` takes the first
+    of :data:`STEPPERS` that suits the case (:meth:`~siloheap.evolution.stepper.Stepper.suits`):
+    the Cartesian grid where the silo's walls lie on grid lines (interval, rectangle,
+    L-shape), finite volumes on the silo's triangulation elsewhere — a curved wall is
+    then a wall, not a staircase. Each stepper refuses what it cannot do.
     """
     kind = options.discretisation
     if kind == "auto":
-        kind = "grid" if case.silo.grid_aligned else "mesh"
-    if kind == "grid":
-        return GridStepper(case, options)
-    if case.dim != 2:
-        raise CaseError("evolution.discretisation", "the triangulation is for 2D silos: use grid in 1D")
-    if (options.scheme, options.slope) != ("conservative", "godunov"):
-        raise CaseError(
-            "evolution.discretisation",
-            "the mesh evolution has the conservative upwind scheme and its own upwind slope: "
-            "use discretisation = \"grid\" for the paper's variants",
-        )
-    from .mesh.stepper import MeshStepper
-
-    return MeshStepper(case, backend=options.backend, threads=getattr(options, "threads", None))
+        chosen = next((cls for cls in STEPPERS if cls.suits(case)), None)
+    else:
+        chosen = next((cls for cls in STEPPERS if cls.name == kind), None)
+    if chosen is None:
+        raise CaseError("evolution.discretisation", f"no discretisation {kind!r} for this silo")
+    return chosen(case, options)
 
 
 class Evolution:
@@ -97,11 +97,6 @@ class Evolution:
         self.stepper = make_stepper(case, self.options)
         self.watch = self.check = None
         self.previous = None
-
-    @property
-    def grid(self):
-        """The stepper's discretisation."""
-        return self.stepper.grid
 
     def initial_state(self):
         """The empty silo: u = v = 0."""
@@ -198,7 +193,7 @@ class Evolution:
                         for tracker in trackers:
                             reason = tracker.handle_steps(self, state, steps) or reason
                         continue
-                    dt, landing, target, stats, rate_now, poured = self._advance(state, control, u_new, v_new)
+                    dt, landing, target, stats, rate, poured = self._advance(state, control, u_new, v_new)
                     state.u, u_new = u_new, state.u
                     state.v, v_new = v_new, state.v
                     # The buffers now hold the state before the step, until the next one.
@@ -207,10 +202,10 @@ class Evolution:
                     state.t = target if landing else state.t + dt
                     state.steps += 1
                     state.poured = poured
-                    state.rate = rate_now if rate_now > 0 else state.rate
-                    mean = stats.du_sum / stepper.n_active
-                    state.growth = stats.du_volume / (dt * stepper.area)
-                    state.spread = (stats.du_max - stats.du_min) / mean if mean > 0 else np.inf
+                    state.rate = rate
+                    state.growth, state.spread = step_measures(
+                        stats.du_sum, stats.du_min, stats.du_max, stats.du_volume, dt, stepper.n_active, stepper.area
+                    )
                     for tracker in trackers:
                         reason = tracker.handle(self, state) or reason
         finally:
@@ -274,9 +269,19 @@ class Evolution:
         return None
 
     def _advance(self, state, control, u_new, v_new):
-        """One accepted step from state into (u_new, v_new), rejecting unstable tries."""
+        """One accepted step from state into (u_new, v_new), rejecting unstable tries.
+
+        The rule of :mod:`siloheap.evolution.control` (the one a block of steps compiles):
+        Δt from the rate, the verdict on each try, the state's rate after the step.
+
+        Returns
+        -------
+        dt, landing, target, stats, rate, poured
+            The step, whether it landed on the target, its statistics, the state's
+            stability rate after it and the mass poured up to its end.
+        """
         stepper = self.stepper
-        rate = state.rate if math.isfinite(state.rate) else stepper.first_rate
+        rate = rate_for_step(state.rate, stepper.first_rate)
         target = control.next_target(state.t)
         while True:
             dt, landing = control.propose(state.t, rate, target)
@@ -289,12 +294,13 @@ class Evolution:
             stats, mass_rate = stepper.step(state.u, state.v, state.t, dt, u_new, v_new)
             rate_now = stepper.stability_rate(stats)
             poured = state.poured + dt * mass_rate
-            if stats.not_finite > 0 or not math.isfinite(poured):
+            verdict = control.judge(dt, rate_now, stats.not_finite, poured)
+            if verdict == FAILED:
                 raise EvolutionError(
                     f"non-finite values at t = {state.t + dt:.6g} (step {state.steps + 1}); {_last_good(state)}",
                     state,
                 )
-            if control.accepts(dt, rate_now):
+            if verdict == ACCEPTED:
                 break
             rate = rate_now
         v_scale = float(np.max(v_new)) if stats.v_min < 0 else 0.0
@@ -304,7 +310,7 @@ class Evolution:
                 f"{_last_good(state)}",
                 state,
             )
-        return dt, landing, target, stats, (rate_now if rate_now > 0 else rate), poured
+        return dt, landing, target, stats, settled_rate(rate, rate_now, state.rate), poured
 
     def result(self, state, reason=None):
         """The :class:`EvolutionResult` of a state."""

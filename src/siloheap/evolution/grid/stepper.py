@@ -12,6 +12,8 @@ import numpy as np
 from ...discretisations.grid import Grid
 from ...errors import CaseError
 from ...problem.options import SLOPES, TRANSPORTS
+from ..control import rate_for_step
+from ..stats import N_STATS, StepStats
 from ..stepper import Stepper
 
 __all__ = ["GridStepper", "GridSources", "BLOCK_WORK", "BLOCK_MAX"]
@@ -87,38 +89,50 @@ class GridStepper(Stepper):
 
     With the compiled backend each step runs serial or parallel as
     :class:`~siloheap.threads.ThreadPolicy` chooses: from the work (grids below
-    :data:`~siloheap.evolution.grid.kernels.PARALLEL_MIN_NODES` nodes and 1D grids run
-    serial), the cores free to this process and the measured time of each; the
-    results are the same bit for bit (docs/performance.md).
+    :data:`~siloheap.threads.PARALLEL_MIN_NODES` nodes and 1D grids run serial), the
+    cores free to this process and the measured time of each; the results are the
+    same bit for bit (docs/performance.md). Where the source is constant the steps up to
+    the trackers' horizon are taken in blocks (:mod:`siloheap.evolution.grid.blocks`).
 
     Parameters
     ----------
     case : siloheap.problem.case.Case
-    options : siloheap.problem.options.EvolutionOptions
-        ``options.threads``, where the options have it, fixes the thread count
-        (1 = serial; at most ``NUMBA_NUM_THREADS`` and the cores of the CPU
-        affinity); None or absent chooses automatically.
+    options : siloheap.problem.options.EvolutionOptions, optional
+        ``case.evolution`` by default. ``options.threads``, where the options have it,
+        fixes the thread count (1 = serial; at most ``NUMBA_NUM_THREADS`` and the cores
+        of the CPU affinity); None or absent chooses automatically.
 
     Attributes
     ----------
+    grid : siloheap.discretisations.grid.Grid
+    kernel : callable
+        The step without a thread count (the numpy twin, or the compiled step for the
+        grid's work): what :meth:`step` runs where there is no policy.
     policy : siloheap.threads.ThreadPolicy or None
         The thread policy of the compiled backend (None with the numpy twin).
+    block_end : str or None
+        Why the last block ended (one of :data:`~siloheap.evolution.grid.blocks.BLOCK_ENDS`).
     """
 
     #: The discretisation, as outputs name it.
     name = "grid"
 
-    def __init__(self, case, options):
-        from ...threads import ThreadPolicy
-        from . import kernels
+    @classmethod
+    def suits(cls, case):
+        """The grid where the silo's walls lie on grid lines (interval, rectangle, L-shape)."""
+        return case.silo.grid_aligned
 
+    def __init__(self, case, options=None):
+        from . import blocks, kernels
+
+        options = case.evolution if options is None else options
         self.grid = g = Grid(case.silo, case.h)
         g.boundary.require(BOUNDARY_KINDS, "the grid evolution")
         self.material = mat = case.material
         self.sources = GridSources(g, case.source)
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the grid: the source misses every control volume")
-        self._kernels = kernels
+        self._kernels, self._blocks = kernels, blocks
         self.shape = g.shape
         self.area = g.area
         self.points = g.points
@@ -131,22 +145,20 @@ class GridStepper(Stepper):
             self._inv_h, self._inv_h, mat.alpha, mat.beta, mat.gamma, 0.0,
             TRANSPORTS.index(options.scheme), SLOPES.index(options.slope),
         )  # fmt: skip
-        self._stats = np.empty((g.shape[0] + 1, kernels.N_STATS))
-        self.policy = None
-        if options.backend == "numba":
+        self._stats = np.empty((g.shape[0] + 1, N_STATS))
+        self._spans = None
+        if self._compiled(options, g.mask.size, g.shape[0]):
             self.kernel = kernels.numba_step(g.shape)
             self._spans = kernels.open_spans(self._mask)
-            self.policy = ThreadPolicy(kernels.worth_threads(g.shape), getattr(options, "threads", None))
             if math.isfinite(self.constant_after):  # blocks once the source is constant
                 self.block_steps = int(min(BLOCK_MAX, max(1, BLOCK_WORK // g.mask.size)))
         else:
             from .scheme import step_numpy
 
             self.kernel = step_numpy
-        self._args = None
-        self._block = (0, 0)
-        self.records = np.empty((self.block_steps, len(kernels.RECORD)))
-        self._control = np.empty(len(kernels.CONTROL))
+        self.block_end = None
+        self.records = np.empty((self.block_steps, len(blocks.RECORD)))
+        self._control = np.empty(len(blocks.CONTROL))
         # The empty silo has no rate of its own: the first step takes Δt = safety·h/(αβ√d).
         self.first_rate = mat.alpha * mat.beta * math.sqrt(g.dim) / g.h
 
@@ -157,66 +169,29 @@ class GridStepper(Stepper):
     def step(self, u, v, t, dt, u_out, v_out):
         f, mass_rate = self.sources.at(t)
         self._params[self._kernels.DT] = dt
+        args = (u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats)
         if self.policy is None:
-            self.kernel(
-                u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats
-            )
+            self.kernel(*args)
         else:
-            self._args = (
-                u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats,
-                self._spans,
-            )  # fmt: skip
-            self.policy.run(self._run_kernel)
-            self._args = None
-        return self._kernels.StepStats(*self._stats[-1].tolist()), mass_rate
-
-    def _run_kernel(self, threads):
-        """The compiled step on the arguments of the step under way, on this many threads."""
-        kernels = self._kernels
-        if threads == 1:
-            kernels.step_serial(*self._args)
-        else:
-            kernels.step_parallel(threads, *self._args)
+            self._on_threads(self._kernels.step, *args, self._spans)
+        return StepStats(*self._stats[-1].tolist()), mass_rate
 
     def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
-        kernels = self._kernels
-        c = self._control
-        c[kernels.C_T] = t
-        c[kernels.C_RATE] = rate if math.isfinite(rate) else self.first_rate
-        c[kernels.C_STATE_RATE] = rate
-        c[kernels.C_POURED] = poured
-        c[kernels.C_TARGET] = target
-        c[kernels.C_SAFETY] = controller.safety
-        c[kernels.C_TIME_TOL] = controller.time_tol
-        c[kernels.C_DT_MIN] = controller.dt_min
-        c[kernels.C_FIRST_RATE] = self.first_rate
+        blocks = self._blocks
         f, mass_rate = self.sources.at(t)  # constant over the block, which starts at t ≥ constant_after
-        c[kernels.C_MASS_RATE] = mass_rate
-        c[kernels.C_AREA] = self.area
-        c[kernels.C_N_ACTIVE] = self.n_active
-        c[kernels.C_DIM] = self.grid.dim
-        c[kernels.C_T_UNTIL] = horizon.t
-        c[kernels.C_SPREAD_BELOW] = horizon.spread
-        c[kernels.C_V_CHANGE_BELOW] = horizon.v_change_below
-        c[kernels.C_MAX_STEPS] = self.policy.block_limit(min(max_steps, self.block_steps))
-        self._args = (
-            u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
-            self._stats, self._spans, c, self.records,
+        self._control[:] = blocks.BlockControl(
+            t=t, rate=rate_for_step(rate, self.first_rate), state_rate=rate, poured=poured, target=target,
+            safety=controller.safety, time_tol=controller.time_tol, dt_min=controller.dt_min,
+            first_rate=self.first_rate, mass_rate=mass_rate, area=self.area, n_active=self.n_active,
+            dim=self.grid.dim, t_until=horizon.t, spread_below=horizon.spread, v_change_below=horizon.v_change_below,
+            max_steps=self.policy.block_limit(min(max_steps, self.block_steps)),
         )  # fmt: skip
-        self.policy.run(self._run_block)
-        self._args = None
-        n = self._block[0]
-        records = self.records[:n].T.copy()
-        return n, dict(zip(kernels.RECORD, records))
-
-    def _run_block(self, threads):
-        """The compiled block on the arguments of the call under way; the steps it took."""
-        kernels = self._kernels
-        if threads == 1:
-            self._block = kernels.block_serial(*self._args)
-        else:
-            self._block = kernels.block_parallel(threads, *self._args)
-        return self._block[0]
+        n, end = self._on_threads(
+            blocks.block, u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
+            self._stats, self._spans, self._control, self.records, steps=_steps_taken,
+        )  # fmt: skip
+        self.block_end = blocks.BLOCK_ENDS[end]
+        return n, dict(zip(blocks.RECORD, self.records[:n].T.copy()))
 
     def stability_rate(self, stats):
         mat, g = self.material, self.grid
@@ -255,3 +230,8 @@ class GridStepper(Stepper):
             "axis_x": g.axes[0],
             "axis_y": g.axes[1] if g.dim == 2 else np.zeros(1),
         }
+
+
+def _steps_taken(block):
+    """The accepted steps of a block's value (n, end)."""
+    return block[0]

@@ -6,7 +6,8 @@ r"""One step of the two-layer model on the median-dual cells of a triangulation:
     u^{n+1}_i = u^n_i + \Delta t\, e_i\, v^{n+1}_i, \qquad e_i = \gamma(\alpha - |Du|_i),
 
 the step of :mod:`siloheap.evolution.grid.kernels` — explicit transport, pointwise implicit
-exchange — on the control volumes C_i of :class:`~siloheap.discretisations.dual.DualMesh`:
+exchange, the one update :func:`siloheap.evolution.update.semi_implicit` — on the control
+volumes C_i of :class:`~siloheap.discretisations.dual.DualMesh`:
 
 * **transport**, upwind two-point fluxes with the P1 transmissibility T_ij ≥ 0:
 
@@ -33,7 +34,7 @@ exchange — on the control volumes C_i of :class:`~siloheap.discretisations.dua
   Courant triangulation, whose sectors are the grid's four quadrants, it is
   :math:`g_x^2 + g_y^2` with :math:`g = \max(D^-u, -D^+u, 0)`.
 
-The step also returns the statistics of :class:`~siloheap.evolution.grid.kernels.StepStats`
+The step also returns the statistics of :class:`~siloheap.evolution.stats.StepStats`
 in the same pass: the largest outflow-and-erosion rate
 :math:`\beta\sum_{u_j < u_i} T_{ij}(u_i - u_j)/|C_i| + \max(-e_i, 0)` of the state
 it starts from (v^{n+1} ≥ 0 when Δt times it is ≤ 1), the min, max and sum of
@@ -42,8 +43,9 @@ is not finite.
 
 :func:`step_numpy` is the readable reference; :func:`numba_step` returns its compiled
 twin (parallel over chunks of nodes on large meshes; compiled on first use and
-cached on disk). Both take arrays and scalars only (the mesh's arrays bundled in a
-:class:`DualArrays`) and write into ``u_out``, ``v_out`` and ``stats``.
+cached on disk), and :data:`step` runs it on a given thread count. All take arrays and
+scalars only (the mesh's arrays bundled in a :class:`DualArrays`) and write into
+``u_out``, ``v_out`` and ``stats``.
 
 References
 ----------
@@ -56,22 +58,22 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from ..grid.kernels import (
+from ...threads import Threaded, worth_threads
+from .. import update
+from ..reductions import combine_stats, larger, smaller
+from ..stats import (
     DU_MAX,
     DU_MIN,
     DU_SUM,
     DU_VOLUME,
+    N_STATS,
     NOT_FINITE,
     OUTFLOW_MAX,
     STATS,
     V_MAX,
     V_MIN,
     StepStats,
-    _max,
-    _min,
-    combine_stats,
 )
-from ...threads import on_threads
 
 __all__ = [
     "DualArrays",
@@ -81,16 +83,11 @@ __all__ = [
     "slope_numpy",
     "step_numpy",
     "numba_step",
-    "worth_threads",
-    "step_serial",
-    "step_parallel",
+    "step",
     "stability_rate",
+    "CHUNKS",
 ]
 
-N_STATS = len(STATS)
-#: Meshes with fewer nodes than this run the serial kernel: starting threads would
-#: cost more than the step.
-PARALLEL_MIN_NODES = 16384
 #: Node chunks of the parallel kernel, shared out among the threads.
 CHUNKS = 64
 
@@ -199,8 +196,7 @@ def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
     transport = beta * np.bincount(owner, trans * v_up * rise, minlength=n) * inv_volume
     outflow = beta * np.bincount(owner, trans * np.maximum(-rise, 0.0), minlength=n) * inv_volume
     exchange = gamma * (alpha - slope_numpy(u, arrays))
-    v_new = (v + dt * (transport + f)) / (1.0 + dt * exchange)
-    du = dt * exchange * v_new
+    v_new, du = update.semi_implicit(v, transport + f, dt, dt * exchange)
     u_out[...] = u + du
     v_out[...] = v_new
     rate = outflow + np.maximum(-exchange, 0.0)
@@ -222,22 +218,11 @@ def numba_step(n_nodes):
     (:class:`~siloheap.threads.ThreadPolicy`); both compute the same numbers bit
     for bit (the same chunks, reduced in the same order).
     """
-    return _step_parallel if worth_threads(n_nodes) else _step_serial
+    return step.for_work(worth_threads(n_nodes, n_nodes))
 
 
-def worth_threads(n_nodes):
-    """Whether a mesh of this many nodes is worth a parallel step (≥ PARALLEL_MIN_NODES)."""
-    return n_nodes >= PARALLEL_MIN_NODES
-
-
-def step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
-    """The compiled step on the calling thread."""
-    _step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
-
-
-def step_parallel(threads, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
-    """The compiled step on ``threads`` threads of numba's pool (:func:`~siloheap.threads.on_threads`)."""
-    on_threads(threads, _step_parallel, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+#: The time update of one node (:func:`siloheap.evolution.update.semi_implicit`), inlined.
+_semi_implicit = numba.njit(inline="always", error_model="numpy")(update.semi_implicit)
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -269,9 +254,9 @@ def _node(i, u, v, ptr, node, trans, inv_len, cosine, partner):
         dk = (ui - u[node[q]]) * inv_len[q]
         c = cosine[s]
         interior = (dj * dj - 2.0 * c * dj * dk + dk * dk) / (1.0 - c * c)
-        g = _max(_max(dj, dk), 0.0)
-        inside = 1.0 if _min(dj - c * dk, dk - c * dj) >= 0 else 0.0
-        slope2 = _max(slope2, has * (inside * interior + (1.0 - inside) * (g * g)))
+        g = larger(larger(dj, dk), 0.0)
+        inside = 1.0 if smaller(dj - c * dk, dk - c * dj) >= 0 else 0.0
+        slope2 = larger(slope2, has * (inside * interior + (1.0 - inside) * (g * g)))
     return transport, outflow, slope2
 
 
@@ -291,18 +276,17 @@ def _nodes(start, stop, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, o
         transport, outflow, slope2 = _node(i, u, v, ptr, node, trans, inv_len, cosine, partner)
         exchange = gamma * (alpha - np.sqrt(slope2))
         iv = inv_volume[i]
-        v_new = (v[i] + dt * (beta * transport * iv + f[i])) / (1.0 + dt * exchange)
-        du = dt * exchange * v_new
+        v_new, du = _semi_implicit(v[i], beta * transport * iv + f[i], dt, dt * exchange)
         u_new = u[i] + du
         u_out[i] = u_new
         v_out[i] = v_new
-        rate_max = _max(rate_max, beta * outflow * iv + _max(-exchange, 0.0))
-        du_min = _min(du_min, du)
-        du_max = _max(du_max, du)
+        rate_max = larger(rate_max, beta * outflow * iv + larger(-exchange, 0.0))
+        du_min = smaller(du_min, du)
+        du_max = larger(du_max, du)
         du_sum += du
         du_vol += du * volume[i]
-        v_min = _min(v_min, v_new)
-        v_max = _max(v_max, v_new)
+        v_min = smaller(v_min, v_new)
+        v_max = larger(v_max, v_new)
         check += u_new + v_new
     out[OUTFLOW_MAX] = rate_max
     out[DU_MIN] = du_min
@@ -346,3 +330,9 @@ def _step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
             c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c]
         )
     _reduce(partial, stats)
+
+
+#: The compiled step (:func:`step_numpy`'s arguments): ``step(threads, *args)``,
+#: serial on one thread, parallel over node chunks on more — the same chunks reduced in
+#: the same order, so the same numbers bit for bit (:class:`~siloheap.threads.Threaded`).
+step = Threaded(_step_serial, _step_parallel)

@@ -31,15 +31,11 @@ import numpy as np
 
 from ...discretisations.dual import DualMesh
 from ...errors import CaseError
-from ...problem.material import Material
-from ...problem.sources import Source
-from . import kernels as mesh_kernels
-from .kernels import StepStats
+from ..stats import N_STATS, StepStats
 from ..stepper import Stepper
 
-__all__ = ["MeshStepper", "MeshSources", "StepStats", "BACKENDS"]
+__all__ = ["MeshStepper", "MeshSources"]
 
-BACKENDS = ("numba", "numpy")
 #: The boundary kinds the mesh kernel implements: walls (no flux across a boundary edge).
 BOUNDARY_KINDS = ("wall",)
 
@@ -125,27 +121,26 @@ class MeshStepper(Stepper):
 
     Parameters
     ----------
-    problem : siloheap.problem.case.Case or siloheap.problem.domains.Silo
-        A case (its silo, h, source and material are used unless given here), or a 2D silo.
-    h : float, optional
-        Mesh size (the case's by default).
-    source : siloheap.problem.sources.Source or list of terms, optional
-        Required with a silo.
-    material : siloheap.problem.material.Material, optional
-        Default α = β = γ = 1 (or the case's).
-    mesh : siloheap.discretisations.mesh.Mesh, optional
-        The triangulation; ``mesh_silo(silo, h)`` by default.
-    backend : {"numba", "numpy"}
-        The compiled kernel (default) or its numpy twin.
-    threads : int, optional
-        The compiled kernel's thread count (1 = serial; at most ``NUMBA_NUM_THREADS`` and
-        the cores of the CPU affinity); None chooses at every step, as on the grid
-        (:class:`~siloheap.threads.ThreadPolicy`, docs/performance.md §1).
-    negative : {"raise", "clip"}
-        What to do with non-Delaunay edges (see :class:`~siloheap.discretisations.dual.DualMesh`).
+    case : siloheap.problem.case.Case
+        A 2D silo, its source and material, and the mesh size h: the triangulation is
+        ``mesh_silo(case.silo, case.h)``.
+    options : siloheap.problem.options.EvolutionOptions, optional
+        ``case.evolution`` by default: the backend (the compiled kernel or its numpy
+        twin) and ``options.threads``, the compiled kernel's thread count (1 = serial; at
+        most ``NUMBA_NUM_THREADS`` and the cores of the CPU affinity; None chooses at
+        every step, as on the grid: :class:`~siloheap.threads.ThreadPolicy`,
+        docs/performance.md §1). The scheme is the conservative upwind one with the
+        mesh's own upwind slope: the paper's variants are refused.
+
+    Raises
+    ------
+    siloheap.errors.CaseError
+        For a 1D silo, the paper's variants, a source that misses every control volume.
 
     Attributes
     ----------
+    silo, h, source, material
+        The case's.
     dual : DualMesh
     mesh : siloheap.discretisations.mesh.Mesh
     shape : tuple
@@ -174,48 +169,35 @@ class MeshStepper(Stepper):
     #: The discretisation, as outputs name it.
     name = "mesh"
 
-    def __init__(
-        self, problem, h=None, source=None, material=None, *, mesh=None, backend="numba", threads=None, negative="raise"
-    ):
-        if hasattr(problem, "silo"):
-            silo = problem.silo
-            h = problem.h if h is None else h
-            source = problem.source if source is None else source
-            material = problem.material if material is None else material
-        else:
-            silo = problem
-        if silo.dim != 2:
-            raise CaseError("silo", "the mesh evolution needs a 2D silo")
-        if source is None:
-            raise CaseError("source", "missing: give the source terms")
-        if not isinstance(source, Source):
-            source = Source(source)
-        source.validate(silo)
-        if backend not in BACKENDS:
-            raise CaseError("backend", f"must be one of {', '.join(BACKENDS)} (got {backend!r})")
-        if mesh is None:
-            if h is None:
-                raise CaseError("grid.h", "missing: give the mesh size h or a mesh")
-            from ...discretisations.mesh import mesh_silo
+    @classmethod
+    def suits(cls, case):
+        """The triangulation for every 2D silo (asked after the grid): a curved wall is a wall, not a staircase."""
+        return case.dim == 2
 
-            mesh = mesh_silo(silo, h)
-        self.silo, self.h, self.source = silo, h, source
-        self.material = Material() if material is None else material
-        self.mesh = mesh
-        self.dual = DualMesh.from_mesh(mesh, negative=negative)
+    def __init__(self, case, options=None):
+        from ...discretisations.mesh import mesh_silo
+        from . import kernels
+
+        options = case.evolution if options is None else options
+        if case.dim != 2:
+            raise CaseError("evolution.discretisation", "the triangulation is for 2D silos: use grid in 1D")
+        if (options.scheme, options.slope) != ("conservative", "godunov"):
+            raise CaseError(
+                "evolution.discretisation",
+                "the mesh evolution has the conservative upwind scheme and its own upwind slope: "
+                "use discretisation = \"grid\" for the paper's variants",
+            )
+        self._kernels = kernels
+        self.silo, self.h, self.source, self.material = case.silo, case.h, case.source, case.material
+        self.mesh = mesh = mesh_silo(case.silo, case.h)
+        self.dual = DualMesh.from_mesh(mesh)
         self.dual.boundary.require(BOUNDARY_KINDS, "the mesh evolution")
-        self.sources = MeshSources(mesh, silo, source, self.dual.volume)
+        self.sources = MeshSources(mesh, case.silo, case.source, self.dual.volume)
         if self.sources.static_total <= 0 and not self.sources.dynamic:
             raise CaseError("source", "no mass falls on the mesh")
-        self.arrays = mesh_kernels.DualArrays.from_dual(self.dual)
+        self.arrays = kernels.DualArrays.from_dual(self.dual)
         n = self.dual.n_nodes
-        self.kernel = mesh_kernels.numba_step(n) if backend == "numba" else mesh_kernels.step_numpy
-        self.policy = None
-        if backend == "numba":
-            from ...threads import ThreadPolicy
-
-            self.policy = ThreadPolicy(mesh_kernels.worth_threads(n), threads)
-        self._args = None
+        self.kernel = kernels.numba_step(n) if self._compiled(options, n, n) else kernels.step_numpy
         self.shape = (n,)
         self.points = self.dual.points
         self.volume = self.dual.volume
@@ -226,7 +208,7 @@ class MeshStepper(Stepper):
         self.laplacian_rate = float(self.dual.laplacian_rate.max())
         mat = self.material
         self.first_rate = mat.alpha * mat.beta * self.inv_altitude
-        self._stats = np.empty(mesh_kernels.N_STATS)
+        self._stats = np.empty(N_STATS)
 
     @property
     def n_active(self):
@@ -258,22 +240,13 @@ class MeshStepper(Stepper):
         if self.policy is None:
             self.kernel(*args)
         else:
-            self._args = args
-            self.policy.run(self._run_kernel)
-            self._args = None
+            self._on_threads(self._kernels.step, *args)
         return StepStats(*self._stats.tolist()), mass_rate
-
-    def _run_kernel(self, threads):
-        """The compiled step on the arguments of the step under way, on this many threads."""
-        if threads == 1:
-            mesh_kernels.step_serial(*self._args)
-        else:
-            mesh_kernels.step_parallel(threads, *self._args)
 
     def stability_rate(self, stats):
         """The rate whose inverse bounds Δt, from a step's statistics."""
         mat = self.material
-        return mesh_kernels.stability_rate(
+        return self._kernels.stability_rate(
             stats.outflow_max, stats.v_max, self.inv_altitude, self.laplacian_rate, mat.alpha, mat.beta, mat.gamma
         )
 
