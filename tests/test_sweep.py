@@ -384,7 +384,9 @@ def test_the_c_star_map_is_the_stability_scan(tmp_path):
 
     σ(c) of the scheme at its similarity state (docs/stability.md §3) computed per point
     (the state solved at each intensity) equals the scan's (the state scaled, J re-formed),
-    and so does c*, the linear interpolant's root.
+    and so does c*, the linear interpolant's root. The model is invariant under u → αu,
+    v → αv, t → t/α, f → α²f, and so is the scheme on a fixed grid: σ(α, α²f) = α σ(1, f),
+    ω likewise (intensities doubling, α = 0.5, 1, 2: four steps of f per factor 4 of α²).
     """
     pytest.importorskip("matplotlib")
     from siloheap.interfaces.figure_sweep import figure_c_star_map
@@ -409,6 +411,12 @@ def test_the_c_star_map_is_the_stability_scan(tmp_path):
         assert (numbers["c_star"][i] is None) == (expected is None)
         if expected is not None:
             assert numbers["c_star"][i] == pytest.approx(expected, rel=1e-6)
+    assert ds["material.alpha"].values.tolist() == [0.5, 1.0, 2.0]
+    assert np.allclose(ds["source[0].intensity"].values, [1.0, 2.0, 4.0, 8.0, 16.0], rtol=1e-14)
+    for name in ("sigma", "omega"):
+        value = ds[name].values
+        assert np.allclose(value[2, 2:] / 2.0, value[1, :3], rtol=1e-9, atol=1e-12)
+        assert np.allclose(value[1, 2:] / 1.0, 2.0 * value[0, :3], rtol=1e-9, atol=1e-12)
 
 
 def test_import_siloheap_loads_no_dask_xarray_or_zarr():

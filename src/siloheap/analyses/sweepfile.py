@@ -339,6 +339,10 @@ def sweep_from_dict(data, base="."):
     axes = _axes(data["axes"], case)
     if combine == "zip" and len({len(a.values) for a in axes}) != 1:
         raise CaseError("axes", "zipped axes must all have the same number of values")
+    for axis in axes if combine == "product" else axes[:1]:  # the dimensions' coordinates
+        labels = axis.coordinate().tolist()
+        if len(set(labels)) != len(labels):
+            raise CaseError(f"axes.{axis.path}", "repeats a value: a dimension's coordinates must differ")
     sweep = Sweep(case=case, analysis=analysis, outputs=tuple(outputs), axes=axes, combine=combine,
                   options=options, title=title)  # fmt: skip
     if sweep.size > MAX_POINTS:
@@ -361,9 +365,6 @@ def _axes(table, case):
             raise CaseError(key, "must be a non-empty list of values or a range {start, stop, num}")
         probe = copy.deepcopy(case)
         set_path(probe, path, copy.deepcopy(values[0]))  # the path leads somewhere in the base case
-        labels = Axis(path, values).coordinate()
-        if len(set(labels.tolist())) != len(labels):
-            raise CaseError(key, "repeats a value")
         axes.append(Axis(path, values))
     for a, b in itertools.combinations(axes, 2):
         if a.path == b.path:

@@ -70,7 +70,7 @@ def plot_sweep(store, path, output=None, title=None):
         ax.set_xlabel(dims[0])
         ax.set_ylabel(output)
         if not numeric:
-            ax.set_xticks(x, ds[dims[0]].values.astype(str), rotation=30)
+            ax.set_xticks(x, [str(v) for v in ds[dims[0]].values], rotation=30)
     elif len(dims) == 2:
         y, y_numeric = _axis(ds, dims[0])
         x, x_numeric = _axis(ds, dims[1])
@@ -79,12 +79,12 @@ def plot_sweep(store, path, output=None, title=None):
         ax.set_xlabel(dims[1])
         ax.set_ylabel(dims[0])
         if not x_numeric:
-            ax.set_xticks(x, ds[dims[1]].values.astype(str), rotation=30)
+            ax.set_xticks(x, [str(v) for v in ds[dims[1]].values], rotation=30)
         if not y_numeric:
-            ax.set_yticks(y, ds[dims[0]].values.astype(str))
+            ax.set_yticks(y, [str(v) for v in ds[dims[0]].values])
     else:
         raise CaseError("--plot", f"draws one or two axes; the sweep has {len(dims)}")
-    ax.set_title(title or ds.attrs.get("title") or f"{ds.attrs.get('analysis', 'sweep')}: {output}")
+    ax.set_title(f"{title or ds.attrs.get('title') or ds.attrs.get('analysis', 'sweep')}: {output}")
     path = Path(path)
     plotting.save(fig, path)
     return path
@@ -126,7 +126,9 @@ def figure_c_star_map(out, quick=False, scheduler=None):
     """The leading growth rate σ over (α, intensity) on the unit square, and c*(α), by a sweep.
 
     The square (0, 1)², f on B((0.5, 0.5), 0.1), β = γ = 1, the stability of the grid
-    scheme at its similarity state at each point (``analysis = "stability"``). Writes the
+    scheme at its similarity state at each point (``analysis = "stability"``). The model
+    is invariant under u → αu, v → αv, t → t/α, f → α²f, so σ(α, α²f) = α σ(1, f) and
+    c*(α) = α² c*(1): the map's zero line is a parabola in (c, α). Writes the
     store ``c_star_map.zarr``, the figure ``fig_c_star_map.png`` and ``c_star_map.json``
     (c* for each α).
 
@@ -134,7 +136,7 @@ def figure_c_star_map(out, quick=False, scheduler=None):
     ----------
     out : path
     quick : bool
-        h = 0.1 on a 3 × 4 table, in this process (for tests); else h = 0.05 on 7 × 11 on a
+        h = 0.1 on a 3 × 5 table, in this process (for tests); else h = 0.05 on 7 × 11 on a
         LocalCluster (or ``scheduler``).
     scheduler : str, optional
         As in :func:`siloheap.analyses.sweep.run_sweep`.
@@ -146,8 +148,8 @@ def figure_c_star_map(out, quick=False, scheduler=None):
     from ..analyses.sweepfile import sweep_from_dict
 
     out = Path(out)
-    alpha = {"start": 0.5, "stop": 2.0, "num": 3} if quick else C_STAR_ALPHA
-    intensity = {"start": 1.0, "stop": 16.0, "num": 4, "scale": "log"} if quick else C_STAR_INTENSITY
+    alpha = [0.5, 1.0, 2.0] if quick else C_STAR_ALPHA
+    intensity = {"start": 1.0, "stop": 16.0, "num": 5, "scale": "log"} if quick else C_STAR_INTENSITY
     case = {
         "title": "unit square, central inlet",
         "silo": {"shape": "rectangle", "size": [1.0, 1.0]},
