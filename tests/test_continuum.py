@@ -58,8 +58,8 @@ def test_the_papers_1d_case_is_stable_and_half_intensity_is_not():
 
 
 def test_cylinder_is_unstable_to_waves_along_its_wall():
-    """The issue's cylinder (c = 0.09): low orders decay, orders from about 18 grow."""
-    result = continuum_stability(cylinder(), orders=(0, 2, 6, 12, 22, 30))
+    """The issue's cylinder (c = 0.09): low orders decay, orders from about 18 grow (cells)."""
+    result = continuum_stability(cylinder(), orders=(0, 2, 6, 12, 22, 30), method="cells")
     sigma = {row.order: row for row in result.rows}
     assert sigma[0].sigma < -0.5  # the radial relaxation, ≈ −0.62
     for m in (2, 6, 12):
@@ -73,14 +73,14 @@ def test_cylinder_is_unstable_to_waves_along_its_wall():
 
 
 def test_a_gentler_inlet_keeps_the_orders_that_grow_at_c_009_stable():
-    result = continuum_stability(cylinder(0.2), orders=(20, 30, 60))  # c = 0.018
+    result = continuum_stability(cylinder(0.2), orders=(20, 30, 60), method="cells")  # c = 0.018
     assert result.stable and all(row.sigma < -0.1 for row in result.rows)
 
 
 def test_summary_is_json_ready():
     import json
 
-    summary = continuum_stability(cylinder(), orders=(1, 30)).to_dict()
+    summary = continuum_stability(cylinder(), orders=(1, 30), method="cells").to_dict()
     assert json.loads(json.dumps(summary))["unstable_orders"] == [30]
     assert summary["orders_scanned"] == [1, 30] and summary["order"] == 30
 
@@ -96,10 +96,13 @@ def test_summary_is_json_ready():
         (cylinder(), {"orders": (1.5,)}, "orders"),
         (cylinder(), {"orders": ("2",)}, "orders"),
         (cylinder(), {"orders": ()}, "orders"),
-        (cylinder(), {"orders": (401,)}, "orders"),
-        (cylinder(), {"cells": (100,)}, "cells"),
-        (cylinder(), {"cells": (200, 100)}, "cells"),
-        (cylinder(), {"cells": (1000, 2000)}, "cells"),
+        (cylinder(), {"orders": (401,), "method": "cells"}, "orders"),
+        (cylinder(), {"cells": (100,), "method": "cells"}, "cells"),
+        (cylinder(), {"cells": (200, 100), "method": "cells"}, "cells"),
+        (cylinder(), {"cells": (1000, 2000), "method": "cells"}, "cells"),
+        (cylinder(), {"orders": (1601,)}, "orders"),
+        (cylinder(), {"method": "chebyshev"}, "method"),
+        (box_case(1.0), {"method": "spectral"}, "method"),
     ],
 )
 def test_refusals_name_the_field(case, kwargs, field):
@@ -141,3 +144,44 @@ def test_cli_reports_the_continuum_modes(write_case, capsys):
         assert main(["stability", str(path), *args]) == 2
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and "--" in err
+
+
+# The spectral elements (siloheap.stability.spectral): the rightmost eigenvalue, resolved.
+
+
+def test_spectral_elements_reproduce_the_independent_wall_branch():
+    """An independent code (Chebyshev spectral elements in r, checked by shooting; issue 22)
+    gives at c = 0.09 σ(18) = 0.00041, σ(20) = 0.01347, σ(30) = 0.07468, σ(40) = 0.13029,
+    σ(200) = 0.733; the wall wave's frequency is √(βc)·m/R."""
+    result = continuum_stability(cylinder(), orders=(18, 20, 30, 40, 200))
+    assert result.method == "spectral"
+    sigma = {row.order: row for row in result.rows}
+    for m, expected in ((18, 0.00041), (20, 0.01347), (30, 0.07468), (40, 0.13029)):
+        assert sigma[m].sigma == pytest.approx(expected, abs=1e-5), m
+        assert np.ptp(sigma[m].sigmas) < 1e-6  # the three resolutions agree
+    assert sigma[200].sigma == pytest.approx(0.733, abs=1e-3)
+    assert sigma[40].omega == pytest.approx(np.sqrt(0.09) * 40, rel=0.1)
+    assert result.unstable_orders == [18, 20, 30, 40, 200]
+
+
+def test_spectral_elements_find_the_cluster_the_cells_damp():
+    """At c = 0.018 the independent code's rightmost eigenvalues are a cluster of radially
+    oscillating modes at σ = −0.0931 (m = 20), −0.0903 (m = 60), where the first-order cells
+    report lower branches (−0.108 at m = 20 on 400/800 cells): the cells' resolution in 1/N hid the cluster."""
+    spectral = continuum_stability(cylinder(0.2), orders=(20, 60))
+    cells = continuum_stability(cylinder(0.2), orders=(20, 60), method="cells")
+    for row, expected, fv in zip(spectral.rows, (-0.0931, -0.0903), cells.rows):
+        assert row.sigma == pytest.approx(expected, abs=1e-4)
+        assert fv.sigma < expected - 0.01  # the cells miss it (−0.108 at m = 20, 400/800 cells)
+    mode = spectral.rows[0]
+    assert abs(mode.omega - 4.66) < 0.01  # not the wall wave's √(βc)·20 = 2.68
+
+
+def test_spectral_and_cells_agree_where_both_resolve():
+    """The radial relaxation m = 0 (σ = −0.619, ω = 1.252) and the slow orders 2 and 5 of the
+    cylinder at c = 0.09: the cells' Richardson estimate and the spectral elements to 2e-3."""
+    spectral = continuum_stability(cylinder(), orders=(0, 2, 5))
+    cells = continuum_stability(cylinder(), orders=(0, 2, 5), method="cells")
+    for a, b in zip(spectral.rows, cells.rows):
+        assert abs(a.sigma - b.sigma) < 2e-3 and abs(a.omega - b.omega) < 2e-3, (a, b)
+    assert spectral.rows[0].sigma == pytest.approx(-0.6192, abs=1e-4)

@@ -23,11 +23,18 @@ perturbations travel uphill at speed γV, the rolling layer's downhill at βs; t
 exchange's damping −e₀δv exactly: there the two layers form an undamped wave of
 frequency √(βc)·m/r, and the advection can make it grow.
 
-L_m is discretised by finite volumes on N equal cells, first-order upwind in both
+Two discretisations (``method``): on the disk, by default, Chebyshev spectral elements
+in r with a resolution test (:mod:`siloheap.stability.spectral`: the rightmost
+eigenvalue, to 4–5 digits, at every order up to ≈ 10³); in 1D, and on request on the
+disk (``method="cells"``), finite volumes on N equal cells, first-order upwind in both
 advections (δv with the rolling layer's velocity −βU', δu with γVϖ): in 1D this is the
 linearisation of the package's own grid scheme, up to its node-centred cells. Its
 eigenvalues converge at first order in 1/N (measured), so one Richardson step from N
-and 2N cells gives the continuum's to O(1/N²).
+and 2N cells gives the continuum's to O(1/N²) — for the modes it follows: the three
+rightmost of the coarsest operator, whose first-order damping can hide a cluster of
+radially oscillating modes (the disk at c = 0.018, docs/stability.md §6.2). In 1D the
+heap's summit is an interior point where the standing layer's perturbations converge
+from both sides; the spectral elements do not treat it, so 1D keeps the cells.
 
 References
 ----------
@@ -47,18 +54,32 @@ from ..problem.domains import Disk, Interval
 from ..solutions.exact import flux_1d
 from ..threads import with_serial_blas
 
-__all__ = ["ModeRow", "ContinuumStability", "operator", "continuum_stability", "DEFAULT_CELLS", "DEFAULT_ORDERS"]
+__all__ = [
+    "ModeRow",
+    "ContinuumStability",
+    "operator",
+    "continuum_stability",
+    "DEFAULT_CELLS",
+    "DEFAULT_ORDERS",
+    "METHODS",
+    "SPECTRAL_ORDERS",
+    "SPECTRAL_MAX_ORDER",
+]
 
 #: Cells of the successive discretisations: the first is solved densely (all its
 #: eigenvalues), the rightmost ones are followed to the others by shift-invert, and the
 #: last two give the Richardson estimate.
 DEFAULT_CELLS = (100, 200, 400, 800)
-#: Angular orders scanned on a disk by default.
+#: Angular orders scanned on a disk by default: every one by cells, the table's by spectral
+#: elements (a few seconds per order).
 DEFAULT_ORDERS = tuple(range(0, 101))
+SPECTRAL_ORDERS = (0, 1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 18, 20, 25, 30, 40, 50, 60, 80, 100)
 #: Eigenvalues followed from the coarsest discretisation to the finer ones, per order.
 TRACKED = 3
 #: The coarsest discretisation may have at most this many cells (a dense eigen-solve).
 DENSE_MAX_CELLS = 400
+#: Discretisations of L_m: "auto" is "spectral" on the disk and "cells" in 1D.
+METHODS = ("auto", "spectral", "cells")
 
 
 @dataclass(frozen=True)
@@ -69,6 +90,7 @@ class _Base:
     radial: bool
     c: float
     flux: object  # callable: the signed flux w = V U' at points of [0, L]
+    kinks: tuple = ()  # radii where the source switches on or off (the base state's kinks)
 
 
 def _base(case):
@@ -92,7 +114,8 @@ def _base(case):
                 out = -(mass(r, center) / (2 * np.pi) - c * r**2 / 2) / (material.beta * r)
             return np.where(r > 0, out, 0.0)
 
-        return _Base(R, True, c, w)
+        kinks = tuple(float(term.radius) for term in case.source if term.kind == "ball")
+        return _Base(R, True, c, w, kinks)
     raise CaseError(
         "silo",
         f"the continuum analysis needs a 1D silo or a disk with a radially symmetric source, not a {silo.kind} silo",
@@ -201,7 +224,7 @@ class ModeRow:
     """The leading mode of one angular order."""
 
     order: int
-    sigma: float  #: growth rate, Richardson estimate from the two finest discretisations
+    sigma: float  #: growth rate: Richardson estimate from the two finest cells, or the finest collocation
     omega: float  #: frequency (≥ 0), likewise
     sigmas: list  #: σ on each discretisation, coarsest first
 
@@ -214,8 +237,9 @@ class ContinuumStability:
     """The continuum's leading growth rate per angular order (docs/stability.md §6)."""
 
     c: float
-    cells: tuple
+    cells: tuple  #: cells per discretisation ("cells"), or the first order's collocation points ("spectral")
     rows: list = field(default_factory=list)
+    method: str = "cells"
 
     @property
     def leading(self):
@@ -236,6 +260,7 @@ class ContinuumStability:
         lead = self.leading
         return {
             "c": self.c,
+            "method": self.method,
             "cells": list(self.cells),
             "stable": self.stable,
             "orders_scanned": [self.rows[0].order, self.rows[-1].order],
@@ -248,7 +273,7 @@ class ContinuumStability:
 
 
 @with_serial_blas
-def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
+def continuum_stability(case, orders=None, cells=DEFAULT_CELLS, method="auto"):
     """The continuum's leading eigenvalue for each angular order.
 
     Parameters
@@ -257,11 +282,15 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
         A 1D silo with any steady source, or a disk with a steady source radially
         symmetric about its centre (no point source at the centre).
     orders : iterable of int, optional
-        Angular orders m (default :data:`DEFAULT_ORDERS` on a disk, (0,) in 1D), at most
-        half the finest number of cells.
+        Angular orders m (default :data:`SPECTRAL_ORDERS` or :data:`DEFAULT_ORDERS` on a
+        disk, (0,) in 1D), by cells at most half the finest number of cells, by spectral
+        elements at most :data:`SPECTRAL_MAX_ORDER`.
     cells : tuple of int
         Increasing numbers of cells, each at least 8; σ and ω are extrapolated from the
-        last two (which should double).
+        last two (which should double). Only for ``method="cells"``.
+    method : {"auto", "spectral", "cells"}
+        Chebyshev spectral elements with a resolution test (the disk's default:
+        :func:`siloheap.stability.spectral.rightmost`) or finite volumes (1D's).
 
     Returns
     -------
@@ -274,7 +303,12 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
         the centre, a moving source, or bad orders or cells.
     """
     base = _base(case)
-    orders = (DEFAULT_ORDERS if base.radial else (0,)) if orders is None else tuple(orders)
+    if method not in METHODS:
+        raise CaseError("method", f"expected one of {', '.join(METHODS)}, got {method!r}")
+    if method == "auto":
+        method = "spectral" if base.radial else "cells"
+    default = SPECTRAL_ORDERS if method == "spectral" else DEFAULT_ORDERS
+    orders = (default if base.radial else (0,)) if orders is None else tuple(orders)
     if not orders or any(
         not isinstance(m, numbers.Real) or isinstance(m, bool) or int(m) != m or m < 0 for m in orders
     ):
@@ -286,6 +320,8 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
         raise CaseError(
             "cells", f"expected increasing numbers of cells, the first in [8, {DENSE_MAX_CELLS}], got {list(cells)}"
         )
+    if method == "spectral":
+        return _spectral(case, orders, base)
     resolved = cells[-1] // 2
     if max(orders) > resolved:
         raise CaseError("orders", f"an order above {resolved} is not resolved on {cells[-1]} cells (got {max(orders)})")
@@ -301,4 +337,23 @@ def continuum_stability(case, orders=None, cells=DEFAULT_CELLS):
                 best = (limit, path)
         limit, path = best
         result.rows.append(ModeRow(int(m), float(limit.real), float(abs(limit.imag)), [float(z.real) for z in path]))
+    return result
+
+
+#: The highest order the spectral elements take (a dense solve of about 2000 unknowns).
+SPECTRAL_MAX_ORDER = 1600
+
+
+def _spectral(case, orders, base):
+    """continuum_stability by spectral elements: the rightmost kept eigenvalue per order."""
+    from .spectral import rightmost
+
+    if max(orders) > SPECTRAL_MAX_ORDER:
+        raise CaseError("orders", f"the spectral elements go up to order {SPECTRAL_MAX_ORDER} (got {max(orders)})")
+    result = None
+    for m in orders:
+        lam, sigmas, points = rightmost(case, int(m), base, base.kinks)
+        if result is None:
+            result = ContinuumStability(c=base.c, cells=tuple(points), method="spectral")
+        result.rows.append(ModeRow(int(m), float(lam.real), float(abs(lam.imag)), sigmas))
     return result
