@@ -1,0 +1,83 @@
+"""Benchmark of a sweep: the wall time on a LocalCluster against the same points in this process.
+
+    python benchmarks/bench_sweep.py [--points 8] [--h 0.01] [--workers N]
+
+The points are true finite-element similarity solutions of the unit square with a central
+inlet, one α each (about 10⁴ nodes at h = 0.01: a second or more per point on one core).
+The sweep runs twice into fresh stores: serially (``scheduler="serial"``), then on a
+LocalCluster of one-thread worker processes (as many as the cores allowed, or --workers);
+the cluster's start is timed apart and included in the ratio. The stores must be
+identical. Prints the seconds per point, both wall times and the ratio LocalCluster /
+serial (the target on 2 cores: ≤ 0.6). Run it on a quiet machine: the ratio is the
+machine's, not the package's, when other processes hold the cores. Expected run time:
+about 1.6 × points × the time of one point.
+"""
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from siloheap.analyses.sweep import local_cluster, run_sweep
+from siloheap.analyses.sweepfile import sweep_from_dict
+from siloheap.threads import available_cores
+
+
+def square_sweep(points, h):
+    """``points`` similarity solutions of the square, α from 0.5 to 2."""
+    return sweep_from_dict({
+        "case": {
+            "silo": {"shape": "rectangle", "size": [1.0, 1.0]},
+            "source": [{"kind": "ball", "center": [0.5, 0.5], "radius": 0.1, "intensity": 1.0}],
+            "grid": {"h": h},
+        },
+        "analysis": "similarity",
+        "outputs": ["c", "max_U", "max_V", "newton_iterations"],
+        "axes": {"material.alpha": {"start": 0.5, "stop": 2.0, "num": points}},
+    })  # fmt: skip
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=8, help="points of the sweep (default 8)")
+    parser.add_argument("--h", type=float, default=0.01, help="mesh size (default 0.01)")
+    parser.add_argument("--workers", type=int, help="LocalCluster processes (default: the cores allowed)")
+    args = parser.parse_args(argv)
+    import xarray as xr
+
+    sweep = square_sweep(args.points, args.h)
+    workers = args.workers or available_cores()
+    work = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    try:
+        clock = time.perf_counter()
+        run_sweep(sweep, work / "serial.zarr", scheduler="serial")
+        serial = time.perf_counter() - clock
+
+        clock = time.perf_counter()
+        cluster = local_cluster(workers)
+        started = time.perf_counter() - clock
+        address = cluster.scheduler_address
+        try:
+            clock = time.perf_counter()
+            summary = run_sweep(sweep, work / "local.zarr", scheduler=address)
+            on_cluster = time.perf_counter() - clock
+        finally:
+            cluster.close()
+        same = xr.open_zarr(work / "serial.zarr").load().identical(xr.open_zarr(work / "local.zarr").load())
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    per_point = serial / args.points
+    print(f"{args.points} points, h = {args.h:g}, {summary.workers} worker processes of one thread")
+    print(f"  serial                  {serial:8.2f} s   ({per_point:.2f} s per point)")
+    print(f"  LocalCluster start      {started:8.2f} s")
+    print(f"  LocalCluster sweep      {on_cluster:8.2f} s")
+    print(f"  ratio LocalCluster / serial: {(started + on_cluster) / serial:.3f} "
+          f"(without the start: {on_cluster / serial:.3f})")  # fmt: skip
+    print(f"  stores identical: {same}")
+    if per_point < 1.0:
+        print("  (points under 1 s: take a smaller --h for the issue's figure)")
+
+
+if __name__ == "__main__":
+    main()
