@@ -112,13 +112,11 @@ def figure_sigma_of_c(out, quick=False):
             data[key].append(scan)
             c = [row["c"] for row in scan["rows"]]
             sigma = [row["sigma"] for row in scan["rows"]]
-            (line,) = ax.plot(c, sigma, "o-", ms=3, label=f"h = {h:g}")
+            # c* goes into the legend: labels beside its dotted lines overlapped one another.
+            star = "" if scan["c_star"] is None else f", c* = {scan['c_star']:.3f}"
+            (line,) = ax.plot(c, sigma, "o-", ms=3, label=f"h = {h:g}{star}")
             if scan["c_star"] is not None:
                 ax.axvline(scan["c_star"], color=line.get_color(), ls=":", lw=1)
-                ax.annotate(
-                    f"c* = {scan['c_star']:.3f}", (scan["c_star"], 0), textcoords="offset points",
-                    xytext=(4, -12 - 10 * len(data[key])), fontsize=7, color=line.get_color(),
-                )  # fmt: skip
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_title(title, fontsize=9)
         plotting.label_profile(ax, "c (mean intensity)", "σ (leading growth rate)", legend=True, fontsize=7)
@@ -134,7 +132,7 @@ def _draw_mode(ax, grid, field, title):
     im = ax.imshow(
         values, origin="lower", extent=(lower[0], upper[0], lower[1], upper[1]), cmap="RdBu_r", vmin=-top, vmax=top,
     )  # fmt: skip
-    ax.figure.colorbar(im, ax=ax, shrink=0.75)
+    _plotting().colour_bar(ax.figure, im, ax, shrink=0.75)
     ax.set_title(title, fontsize=8)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
@@ -180,6 +178,7 @@ def figure_unstable_modes(out, quick=False):
         _draw_mode(fig.add_subplot(2, len(panels), k + 1), grid, mode[0].real, f"{label}: Re δu")
         _draw_mode(fig.add_subplot(2, len(panels), len(panels) + k + 1), grid, mode[0].imag, "Im δu")
         data.append({"panel": title, "sigma": float(lam.real), "omega": float(abs(lam.imag)), "h": grid.h})
+    fig.subplots_adjust(wspace=0.45, hspace=0.35)
     path = Path(out) / "fig_stability_modes.png"
     plotting.save(fig, path)
     return [path, _write_json(out, "stability_modes.json", data)]

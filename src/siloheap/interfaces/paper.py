@@ -1,7 +1,9 @@
 """The paper's experiments (docs/method.md §6), each a function that computes and saves its figure.
 
-``make_paper(out)`` runs them all (the ``siloheap paper`` command); ``quick=True``
-uses coarse grids, for tests. α = β = γ = 1 throughout, as in the paper.
+``make_paper(out)`` runs the paper's (the ``siloheap paper`` command: about a minute,
+one line per experiment as it ends), ``everything=True`` those beyond it too
+(``siloheap paper --all``: several minutes); ``quick=True`` uses coarse grids, for
+tests. α = β = γ = 1 throughout, as in the paper.
 
 References
 ----------
@@ -91,13 +93,16 @@ def figure_growing_heaps_1d(out, quick=False):
         run = evolve(case)
         x = run.points[:, 0]
         U, _, c = similarity_1d(case.source, 1.0, case.material, x)
+        last = run.snapshot_u[-1]
+        # The similarity profile first, wide and grey, so that the t = 16 curve lying on it stays seen.
+        ax.plot(x, U + (last.mean() - U.mean()), color="0.6", lw=4.0, alpha=0.6, label="U + const (similarity)")
         for t, u in zip(run.snapshot_t, run.snapshot_u):
             ax.plot(x, u, lw=1.2, label=f"t = {t:g}")
-        last = run.snapshot_u[-1]
-        ax.plot(x, U + (last.mean() - U.mean()), "k:", lw=1.6, label="U + const")
         ax.set_title(label, fontsize=9)
         plotting.label_profile(ax, "x", "u")
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.22, wspace=0.25)
     return _save(fig, out, "fig_growing_heaps_1d.png")
 
 
@@ -118,7 +123,10 @@ def figure_small_source(out, quick=False):
     ax_u.plot(x, U1, "k:", lw=1.8, label="Example 1 (point)")
     ax_v.plot(x, V1, "k:", lw=1.8, label="Example 1 (point)")
     plotting.label_profile(ax_u, "x", "U")
-    plotting.label_profile(ax_v, "x", "V / mass", legend=True, fontsize=7)
+    plotting.label_profile(ax_v, "x", "V / mass")
+    handles, labels = ax_u.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.24, wspace=0.3)
     fig.suptitle("Small central source of intensity 0.1: standing and rolling layers")
     return _save(fig, out, "fig_small_source.png")
 
@@ -207,8 +215,9 @@ def _similarity_vs_evolution(out, name, source, title, quick):
         [fe, fd],
         Path(out) / name,
         ["similarity (FE)", "asymptotic profile (FD)"],
-        title=f"{title}; N = {round(1 / case.h) + 1}: ‖u^e − u^d‖∞ = {errors.U_fd_vs_fe:.2e}, "
-        f"‖v^e − v^d‖∞ = {errors.V_fd_vs_fe:.2e} (FD stopped at t = {fd.t:.1f})",
+        title=f"{title}; N = {round(1 / case.h) + 1} nodes a side\n"
+        f"U, V: finite-element similarity solution; u − min u, v: finite-difference evolution stopped at "
+        f"t = {fd.t:.1f}\n‖U − (u − min u)‖∞ = {errors.U_fd_vs_fe:.2e}, ‖V − v‖∞ = {errors.V_fd_vs_fe:.2e}",
     )
     return [Path(out) / name]
 
@@ -236,12 +245,15 @@ def figure_growing_square(out, quick=False):
     case = _square_case([Ball([0.5, 0.5], 0.1, 1.0)], quick, snapshots=GROWTH_TIMES_2D, t_max=GROWTH_TIMES_2D[-1])
     run = evolve(case)
     tri = plotting.grid_triangulation(run)
-    fig = plotting.figure(figsize=(16, 4.2))
+    fig = plotting.figure(figsize=(17, 4.4))
     top = float(run.snapshot_u.max())
+    axes = []
     for k, (t, u) in enumerate(zip(run.snapshot_t, run.snapshot_u)):
         ax = fig.add_subplot(1, len(run.snapshot_t), k + 1, projection="3d")
-        plotting.surface(ax, run.points, tri, u, title=f"u at t = {t:g}")
+        drawn = plotting.surface(ax, run.points, tri, u, title=f"u at t = {t:g}", zlabel="u", limits=(0.0, top))
         ax.set_zlim(0.0, top)
+        axes.append(ax)
+    plotting.colour_bar(fig, drawn, axes, shrink=0.7, pad=0.04, label="u (one scale for all four times)")
     return _save(fig, out, "fig_growing_square.png")
 
 
@@ -305,11 +317,59 @@ def run_example(figure, argv=None):
         print(path)
 
 
-def make_paper(out, quick=False):
-    """Run every experiment of the paper and write its files into ``out``; return their paths."""
+#: Seconds each experiment took in one full run of ``siloheap paper`` (69 s in all, on a
+#: 2-core machine busy with other work; the animation after its Pillow writer), for the
+#: estimate of the time left; an experiment missing here counts as their mean.
+EXPECTED_SECONDS = {
+    "figure_example1": 1.3,
+    "figure_growing_heaps_1d": 1.4,
+    "figure_small_source": 0.7,
+    "figure_example2": 3.9,
+    "figure_square_center_ball": 3.8,
+    "figure_square_two_balls": 4.1,
+    "figure_growing_square": 2.5,
+    "write_table1": 0.7,
+    "animation_cylinder": 35.0,
+}
+
+
+def _eta(done, elapsed, remaining):
+    """Seconds left: the remaining experiments' expected times, scaled by how the run has gone so far."""
+    mean = sum(EXPECTED_SECONDS.values()) / len(EXPECTED_SECONDS) if EXPECTED_SECONDS else 1.0
+    expect = lambda make: EXPECTED_SECONDS.get(make.__name__, mean)  # noqa: E731
+    spent = sum(expect(make) for make in done)
+    scale = elapsed / spent if spent > 0 else 1.0
+    return scale * sum(expect(make) for make in remaining)
+
+
+def make_paper(out, quick=False, everything=False, report=None):
+    """Run the paper's experiments and write their files into ``out``; return their paths.
+
+    Parameters
+    ----------
+    out : str or Path
+    quick : bool
+        Coarse grids: a fast check that every figure is made.
+    everything : bool
+        Also the experiments beyond the paper (:func:`_beyond`: the true similarity
+        solution and the stability studies), which take several minutes.
+    report : callable, optional
+        Called with one line per experiment as it ends: its name, its seconds, and an
+        estimate of the time left.
+    """
+    import time
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for make in FIGURES:
+    makes = FIGURES if everything else PAPER_FIGURES
+    paths, done, start = [], [], time.perf_counter()
+    for k, make in enumerate(makes):
+        began = time.perf_counter()
         paths.extend(make(out, quick=quick))
+        done.append(make)
+        now = time.perf_counter()
+        if report is not None:
+            left = makes[k + 1 :]
+            eta = f", about {_eta(done, now - start, left):.0f} s left" if left else ""
+            report(f"[{k + 1}/{len(makes)}] {make.__name__}: {now - began:.1f} s (total {now - start:.0f} s{eta})")
     return paths

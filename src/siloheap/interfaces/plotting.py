@@ -20,6 +20,9 @@ __all__ = [
     "save",
     "animate_evolution",
     "label_profile",
+    "colour_bar",
+    "walls",
+    "inlets",
 ]
 
 
@@ -86,15 +89,39 @@ def _triangles(result):
     return grid_triangulation(result)
 
 
-def surface(ax, points, triangles, values, title=None):
-    """A shaded surface z = values over a triangulation (ax must be a 3D axis)."""
-    ax.plot_trisurf(
-        points[:, 0], points[:, 1], values, triangles=triangles, cmap="viridis", linewidth=0, antialiased=True
-    )
+def surface(ax, points, triangles, values, title=None, zlabel="z", limits=None):
+    """A shaded surface z = values over a triangulation (ax must be a 3D axis); returns it.
+
+    ``limits`` (low, high) fixes the colour scale, so that several panels share one.
+    """
+    low, high = limits if limits is not None else (None, None)
+    drawn = ax.plot_trisurf(
+        points[:, 0], points[:, 1], values, triangles=triangles, cmap="viridis", linewidth=0, antialiased=True,
+        vmin=low, vmax=high,
+    )  # fmt: skip
     ax.set_xlabel("x")
     ax.set_ylabel("y")
+    ax.set_zlabel(zlabel)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # a 3D axis's default ticks crowd and overlap
+        axis.set_major_locator(_round_ticks(4))
     if title:
         ax.set_title(title)
+    return drawn
+
+
+def _round_ticks(n=5):
+    """Ticks at round numbers (1, 2, 2.5, 5 times a power of ten)."""
+    from matplotlib.ticker import MaxNLocator
+
+    return MaxNLocator(nbins=n, steps=[1, 2, 2.5, 5, 10])
+
+
+def colour_bar(fig, mappable, ax, **options):
+    """A colour bar whose ticks are round numbers."""
+    bar = fig.colorbar(mappable, ax=ax, **options)
+    bar.locator = _round_ticks()
+    bar.update_ticks()
+    return bar
 
 
 #: Level lines drawn per plot, spread over the quantiles of the values so that a
@@ -111,74 +138,206 @@ def level_lines(ax, points, triangles, values, title=None, levels=LEVELS):
         points[:, 0], points[:, 1], triangles[keep], np.where(finite, values, 0.0),
         levels=marks if len(marks) > 1 else levels, cmap="viridis",
     )  # fmt: skip
-    ax.figure.colorbar(cs, ax=ax, shrink=0.8)
+    from matplotlib.cm import ScalarMappable
+
+    # The bar of the values themselves (linear, round ticks), not of the quantile levels,
+    # whose uneven spacing crowds a contour set's own bar.
+    colour_bar(ax.figure, ScalarMappable(norm=cs.norm, cmap=cs.cmap), ax, shrink=0.8)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     if title:
-        ax.set_title(title)
+        ax.set_title(title, pad=10)
+
+
+def _case(result):
+    return result.meta.get("case") or {}
+
+
+def walls(result):
+    """The silo's walls on a 2D result's triangulation: x, y with NaN between edges, for one line."""
+    cells = np.asarray(_triangles(result))
+    edges = np.sort(np.concatenate([cells[:, [0, 1]], cells[:, [1, 2]], cells[:, [2, 0]]]), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    edges = unique[counts == 1]
+    xy = np.full((len(edges), 3, 2), np.nan)
+    xy[:, 0], xy[:, 1] = result.points[edges[:, 0]], result.points[edges[:, 1]]
+    return xy[:, :, 0].ravel(), xy[:, :, 1].ravel()
+
+
+def inlets(result):
+    """Positions (k, d) of the source terms of a result's case that have one (points, balls)."""
+    spots = [term.get("at", term.get("center")) for term in _case(result).get("source", [])]
+    spots = [spot for spot in spots if spot is not None]
+    return np.array(spots, dtype=float).reshape(len(spots), -1)
+
+
+def _mark_silo(ax, result):
+    """The walls and the inlets on a plan view."""
+    x, y = walls(result)
+    ax.plot(x, y, color="0.25", lw=1.0, label="wall")
+    spots = inlets(result)
+    if len(spots):
+        ax.plot(spots[:, 0], spots[:, 1], "x", color="tab:red", ms=8, mew=2, label="inlet")
+
+
+def _snapshots(result):
+    """(times, standing layers) of an evolution's snapshots and its final state, or None."""
+    if result.kind != "evolution" or result.snapshot_t is None or not len(result.snapshot_t):
+        return None
+    times, layers = list(result.snapshot_t), list(result.snapshot_u)
+    if result.t > times[-1]:
+        times.append(result.t)
+        layers.append(result.u)
+    return times, layers
+
+
+#: Points along the section of ``plot_result``.
+SECTION_POINTS = 201
+
+
+def _section(result, u):
+    """u along the line y = middle of the silo's bounding box: (x, values), NaN outside the silo."""
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+
+    points = result.points
+    x = np.linspace(points[:, 0].min(), points[:, 0].max(), SECTION_POINTS)
+    y = np.full_like(x, 0.5 * (points[:, 1].min() + points[:, 1].max()))
+    mesh = Triangulation(points[:, 0], points[:, 1], _triangles(result))
+    return x, np.ma.filled(LinearTriInterpolator(mesh, u)(x, y), np.nan)
 
 
 def plot_result(result, path, title=None):
-    """Save the standard figure of a similarity or evolution result."""
+    """Save the standard figure of a similarity or evolution result.
+
+    1D: the standing and rolling layers against x (an evolution's snapshots as curves of
+    u). 2D: a surface of the standing layer and level lines of the rolling layer with the
+    silo's walls and inlets; for an evolution with snapshots, u along the middle line of
+    the silo at each snapshot. The title is the case's unless one is given.
+    """
     upper, lower, name_u, name_v = _layers(result)
+    title = title if title is not None else _case(result).get("title") or None
+    snapshots = _snapshots(result)
     if result.points.shape[1] == 1:
         fig = figure(figsize=(9, 3.6))
         ax_u, ax_v = fig.subplots(1, 2)
-        profile_axes(ax_u, ax_v, result.points[:, 0], upper, lower)
+        if snapshots:
+            x = result.points[:, 0]
+            order = np.argsort(x)
+            for t, u in zip(*snapshots):
+                ax_u.plot(x[order], u[order], lw=1.2, label=f"t = {t:g}")
+            name_u = "u"
+            profile_axes(ax_v, ax_v, x, lower, lower)
+            ax_u.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        else:
+            profile_axes(ax_u, ax_v, result.points[:, 0], upper, lower)
         for ax, name in ((ax_u, name_u), (ax_v, name_v)):
             label_profile(ax, "x", name)
+        fig.subplots_adjust(wspace=0.45 if snapshots else 0.3)
     else:
-        fig = figure(figsize=(11, 4.5))
-        ax_u = fig.add_subplot(1, 2, 1, projection="3d")
-        ax_v = fig.add_subplot(1, 2, 2)
+        sections = [(t, _section(result, u)) for t, u in zip(*snapshots)] if snapshots else []
+        columns = 3 if sections else 2
+        fig = figure(figsize=(5.2 * columns, 4.6))
+        ax_u = fig.add_subplot(1, columns, 1, projection="3d")
+        ax_v = fig.add_subplot(1, columns, 2)
         tri = _triangles(result)
-        surface(ax_u, result.points, tri, upper, title=name_u)
+        surface(ax_u, result.points, tri, upper, title=name_u, zlabel=name_u)
         level_lines(ax_v, result.points, tri, lower, title=f"level lines of {name_v}")
+        _mark_silo(ax_v, result)
+        ax_v.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.15), ncol=2, frameon=False)
+        if sections:
+            ax_s = fig.add_subplot(1, columns, 3)
+            for t, (x, values) in sections:
+                ax_s.plot(x, values, lw=1.2, label=f"t = {t:g}")
+            ax_s.set_title("u along the middle line y = const, at the snapshots", fontsize=9)
+            label_profile(ax_s, "x", "u")
+            ax_s.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        fig.subplots_adjust(wspace=0.5)
     if title:
         fig.suptitle(title)
     save(fig, path)
 
 
 def plot_rows(results, path, row_titles, title=None):
-    """One row per 2D result: a surface of its standing layer and level lines of its rolling layer."""
-    fig = figure(figsize=(11, 4.3 * len(results)))
+    """One row per 2D result: a surface of its standing layer and level lines of its rolling layer.
+
+    The surfaces share one colour scale and z range, so that the rows compare.
+    """
+    fig = figure(figsize=(11, 4.6 * len(results) + 0.6))
+    layers = [_layers(result) for result in results]
+    limits = (min(float(np.min(u)) for u, *_ in layers), max(float(np.max(u)) for u, *_ in layers))
     for k, (result, name) in enumerate(zip(results, row_titles)):
-        upper, lower, name_u, name_v = _layers(result)
+        upper, lower, name_u, name_v = layers[k]
         ax_u = fig.add_subplot(len(results), 2, 2 * k + 1, projection="3d")
         ax_v = fig.add_subplot(len(results), 2, 2 * k + 2)
         tri = _triangles(result)
-        surface(ax_u, result.points, tri, upper, title=f"{name}: {name_u}")
+        surface(ax_u, result.points, tri, upper, title=f"{name}: {name_u}", zlabel=name_u, limits=limits)
+        ax_u.set_zlim(*limits)
         level_lines(ax_v, result.points, tri, lower, title=f"{name}: level lines of {name_v}")
+    fig.subplots_adjust(hspace=0.45, wspace=0.3, top=0.86)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, fontsize=10)
     save(fig, path)
 
 
+#: The most triangles an animation frame draws: a finer result is resampled onto a coarser
+#: grid for the film (matplotlib's 3D surfaces sort every polygon on every frame).
+ANIMATION_TRIANGLES = 2500
+
+
+def _film_mesh(result):
+    """Points, triangles and the resampling of the nodal values for the frames of a film."""
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+
+    tri = np.asarray(grid_triangulation(result))
+    if len(tri) <= ANIMATION_TRIANGLES:
+        return result.points, tri, lambda values: values
+    fine = Triangulation(result.points[:, 0], result.points[:, 1], tri)
+    n = int(np.sqrt(ANIMATION_TRIANGLES / 2)) + 1
+    lower, upper = result.points.min(axis=0), result.points.max(axis=0)
+    gx, gy = np.meshgrid(np.linspace(lower[0], upper[0], n), np.linspace(lower[1], upper[1], n))
+    inside = ~np.ma.getmaskarray(LinearTriInterpolator(fine, np.zeros(len(result.points)))(gx.ravel(), gy.ravel()))
+    coarse = Triangulation(gx.ravel(), gy.ravel())
+    keep = inside[coarse.triangles].all(axis=1)
+    points = np.column_stack([gx.ravel(), gy.ravel()])
+    return points, coarse.triangles[keep], lambda values: np.ma.filled(
+        LinearTriInterpolator(fine, values)(points[:, 0], points[:, 1]), 0.0
+    )
+
+
 def animate_evolution(result, path, title="", fps=8):
-    """A GIF of the standing layer's surface at the snapshots of a 2D evolution result."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    """A GIF of the standing layer's surface at the snapshots of a 2D evolution result.
 
-    tri = grid_triangulation(result)
-    fig = figure(figsize=(6, 5))
-    ax = fig.add_subplot(projection="3d")
-    top = float(result.snapshot_u.max())
-
-    def draw(k):
-        ax.clear()
-        ax.plot_trisurf(
-            result.points[:, 0], result.points[:, 1], result.snapshot_u[k], triangles=tri, cmap="viridis",
-            vmin=0.0, vmax=top, linewidth=0,
-        )  # fmt: skip
-        ax.set_zlim(0.0, top)
-        ax.set_title(f"{title}  t = {result.snapshot_t[k]:.2f}")
-        ax.set_xlabel("x")
-        ax.set_ylabel("y")
+    Each frame is drawn once into the figure's canvas and handed to Pillow, which writes
+    the GIF in one call (matplotlib's animation writers redraw and re-encode through
+    their own pipeline, several times slower); a result finer than
+    :data:`ANIMATION_TRIANGLES` is resampled for the film.
+    """
+    from PIL import Image
 
     from ..results import write_atomic
 
-    animation = FuncAnimation(fig, draw, frames=len(result.snapshot_t))
+    points, tri, resample = _film_mesh(result)
+    fig = figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    top = float(result.snapshot_u.max())
+    frames, drawn = [], None
     try:
-        write_atomic(Path(path), lambda tmp: animation.save(tmp, writer=PillowWriter(fps=fps)))
+        for t, u in zip(result.snapshot_t, result.snapshot_u):
+            if drawn is not None:  # the axes stay; only the surface and the title change
+                drawn.remove()
+            drawn = surface(ax, points, tri, resample(u), zlabel="u", limits=(0.0, top))
+            drawn.set_edgecolor("none")
+            ax.set_zlim(0.0, top)
+            ax.set_title(f"{title}  t = {t:.2f}")
+            fig.canvas.draw()
+            frames.append(Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba()).convert("RGB"))
     finally:
         _pyplot().close(fig)
+    palette = [frame.quantize(colors=255, method=Image.Quantize.MEDIANCUT) for frame in frames]
+    write_atomic(
+        Path(path),
+        lambda tmp: palette[0].save(
+            tmp, format="GIF", save_all=True, append_images=palette[1:], duration=round(1000 / fps), loop=0
+        ),
+    )

@@ -145,7 +145,9 @@ def view_figure(result):
     if times is not None and len(times) > 1:
         fig.frames = [go.Frame(data=make(k), name=f"{t:.6g}") for k, t in enumerate(times)]
         steps = [
-            dict(method="animate", label=f"{t:.3g}", args=[[f"{t:.6g}"], dict(mode="immediate", frame=dict(duration=0))])
+            dict(
+                method="animate", label=f"{t:.3g}", args=[[f"{t:.6g}"], dict(mode="immediate", frame=dict(duration=0))]
+            )
             for t in times
         ]
         fig.update_layout(
