@@ -167,6 +167,7 @@ def build_parser():
     p.add_argument("--height", required=True, help="the wall's height: a quantity ('20 m') or a number in the case's length unit")
     p.add_argument("--roof-angle", help="a conical roof rising from the wall at the height, e.g. '30 deg' (default: flat)")
     p.add_argument("--method", choices=("auto", "exact", "fe"), default="auto", help="the heap's shape (default: exact where it exists)")
+    p.add_argument("--evolve", action="store_true", help="run the evolution from the empty silo instead of the similarity shape")
     p.add_argument("--json", action="store_true", help="print JSON")
     _memory_option(p)
 
@@ -450,25 +451,14 @@ def cmd_compare(args):
 
 
 def cmd_fill(args):
-    from ..analyses.fill import fill
+    from ..analyses.fill import fill, labelled
     from ..problem.case import load_case
 
-    case = load_case(args.case)
-    result = fill(case, _number_or_text(args.height), roof_angle=args.roof_angle, method=args.method)
-    if args.json or result.units is None:
-        _print(result, args.json, f"{args.case} filled to the top ({result.method})")
-        return
-    shown = {key: f"{value:.6g} {result.units[key]}" if isinstance(value, float) else value
-             for key, value in result.to_dict().items() if key != "units"}
-    _print(shown, False, f"{args.case} filled to the top ({result.method}), in SI units")
-
-
-def _number_or_text(text):
-    """A command-line value: a float where it reads as one, else the text (a quantity such as '20 m')."""
-    try:
-        return float(text)
-    except ValueError:
-        return text
+    if args.evolve and args.method != "auto":
+        raise CaseError("--evolve", "the evolution is its own method: drop --method")
+    method = "evolution" if args.evolve else args.method
+    result = fill(load_case(args.case), args.height, roof_angle=args.roof_angle, method=method)
+    _print(result if args.json else labelled(result), args.json, f"{args.case} filled to the top ({result.method})")
 
 
 def cmd_stability(args):
