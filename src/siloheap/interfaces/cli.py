@@ -26,7 +26,10 @@ EXIT_INTERNAL = 70
 SCAN_POINTS = 13
 #: Seconds between checkpoints when --checkpoint-every is not given.
 DEFAULT_CHECKPOINT_EVERY = 60.0
-OUT_SUFFIXES = {"similarity": (".npz", ".vtu"), "evolve": (".npz",)}
+OUT_SUFFIXES = {
+    "similarity": (".npz", ".vtu", ".csv", ".stl"),
+    "evolve": (".npz", ".vtu", ".pvd", ".csv", ".stl"),
+}
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
@@ -312,6 +315,25 @@ def _finite(x):
     return x if math.isfinite(x) else None
 
 
+def _check_export(out, case):
+    """Refuse, before computing, an export that cannot be made: its extra missing, an STL of a 1D heap."""
+    suffix = Path(out).suffix if out else None
+    if suffix in (".vtu", ".pvd"):
+        _need_extra("--out", "io")
+    if suffix == ".stl" and case.dim != 2:
+        raise CaseError("--out", "an .stl surface needs a 2D silo (save .csv for a 1D profile)")
+
+
+def _save_result(result, out):
+    """.npz (and a finite-element similarity's .vtu) by the result itself; the other formats by export."""
+    if out.endswith(".npz") or (result.kind == "similarity" and out.endswith(".vtu")):
+        result.save(out)
+        return
+    from .export import export
+
+    export(result, out)
+
+
 def cmd_check(args):
     from ..discretisations.grid import Grid
     from ..problem.case import load_case
@@ -339,14 +361,13 @@ def cmd_similarity(args):
     if args.solver is not None and args.method == "exact":
         raise CaseError("--solver", "the exact method solves no linear system: drop --solver")
     case = load_case(args.case)
-    if args.out and args.out.endswith(".vtu"):
-        if args.method == "exact":
-            raise CaseError("--out", "a .vtu file needs a finite-element mesh: use --method fe or save .npz")
-        _need_extra("--out", "io")
+    if args.out and args.out.endswith((".vtu", ".stl")) and args.method == "exact":
+        raise CaseError("--out", f"a {Path(args.out).suffix} file needs a finite-element mesh: use --method fe")
+    _check_export(args.out, case)
     options = {"solver": args.solver} if args.solver is not None else {}
     result = similarity(case, args.method, **options)
     if args.out:
-        result.save(args.out)
+        _save_result(result, args.out)
     if args.plot:
         from .plotting import plot_result
 
@@ -382,6 +403,7 @@ def cmd_evolve(args):
         avoid=[("case file", args.case), ("--out", args.out), ("--plot", args.plot)],
     )  # fmt: skip
     case = load_case(args.case)
+    _check_export(args.out, case)
     options = case.evolution.replace(
         scheme=args.scheme,
         slope=args.slope,
@@ -405,7 +427,7 @@ def cmd_evolve(args):
         _error(f"siloheap: evolution failed: {exc}{kept}")
         return EXIT_FAILED
     if args.out:
-        result.save(args.out)
+        _save_result(result, args.out)
     if args.plot:
         from .plotting import plot_result
 
