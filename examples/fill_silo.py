@@ -29,13 +29,17 @@ LAYOUTS = [
     ("1.5 m eccentric", "fe", [(1.5, 0.0)]),
     ("three inlets", "fe", [(1.5 * math.cos(a), 1.5 * math.sin(a)) for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]),
 ]
-COLUMNS = "| inlets | method | stored (m³) | stored (t) | effective capacity | air (m³) | time to full (h) | heap at wall, min (m) | max (m) |"
+COLUMNS = (
+    "| inlets | method | stored (m³) | stored (t) | effective capacity | air (m³) | time to full (h)"
+    " | heap at wall, min (m) | max (m) |"
+)
 
 
 def _row(name, method, r):
     return (
-        f"| {name} | {method} | {r['stored_volume']:.2f} | {r['stored_mass'] / 1000:.1f} | {r['effective_capacity']:.4f} |"
-        f" {r['air_volume']:.2f} | {r['time_to_full'] / 3600:.2f} | {r['wall_height_min']:.2f} | {r['wall_height_max']:.2f} |"
+        f"| {name} | {method} | {r['stored_volume']:.2f} | {r['stored_mass'] / 1000:.1f}"
+        f" | {r['effective_capacity']:.4f} | {r['air_volume']:.2f} | {r['time_to_full'] / 3600:.2f}"
+        f" | {r['wall_height_min']:.2f} | {r['wall_height_max']:.2f} |"
     )
 
 

@@ -44,7 +44,8 @@ def test_the_cone_limit_of_a_central_point_inlet(roof, tan_theta):
         cone = 2 / 3 * math.pi * R**3 * (alpha - tan_theta)
         errors.append(abs((result.air_volume + result.rolling_volume) / cone - 1))
         assert errors[-1] < 3 * ell / R
-        assert result.geometric_volume == pytest.approx(math.pi * R**2 * 2.0 + tan_theta * math.pi * R**3 / 3, rel=1e-12)
+        geometric = math.pi * R**2 * 2.0 + tan_theta * math.pi * R**3 / 3
+        assert result.geometric_volume == pytest.approx(geometric, rel=1e-12)
         assert result.touch_point == [0.0, 0.0]
     order = np.polyfit(np.log(ells), np.log(errors), 1)[0]
     assert 0.95 < order < 1.05
@@ -157,7 +158,7 @@ def test_the_wheat_silo_from_the_command_line():
     assert a["volume_rate"] == pytest.approx(50000 / 3600 / 780, rel=1e-14)
     assert a["rise_speed"] == pytest.approx(a["volume_rate"] / (math.pi * 9), rel=1e-14)
     assert a["stored_mass"] == pytest.approx(780 * a["stored_volume"], rel=1e-14)
-    assert a["units"]["time_to_full"] == "s" and a["units"]["stored_volume"] == "m^3" and a["units"]["stored_mass"] == "kg"
+    assert (a["units"]["time_to_full"], a["units"]["stored_volume"], a["units"]["stored_mass"]) == ("s", "m^3", "kg")
     assert set(a["units"]) == set(a) - {"method", "units"}
     bad = run("--height", "20 s")
     assert bad.returncode == 2 and bad.stderr.strip() == "siloheap: error: height: must be a length (got '20 s')"
@@ -191,8 +192,9 @@ def test_fill_evolve_on_the_command_line(tmp_path):
         '[[source]]\nkind = "ball"\ncenter = [1.0]\nradius = 0.1\nintensity = 0.01\n[grid]\nh = 0.05\n'
         '[evolution]\nbackend = "numpy"\n'  # 41 nodes: no need to compile the kernel in a new process
     )
-    run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", str(case), "--height", "1", "--evolve",
-                          "--json"], capture_output=True, text=True, cwd=ROOT)
+    command = [sys.executable, "-m", "siloheap.interfaces.cli", "fill", str(case), "--height", "1", "--evolve"]
+    command.append("--json")
+    run = subprocess.run(command, capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 0, run.stderr
     result = json.loads(run.stdout)
     assert result["method"] == "evolution" and "units" not in result and result["steps"] > 0

@@ -24,7 +24,12 @@ def _case(silo=None, material=None, source=None, h="0.25 m"):
         {
             "silo": silo or {"shape": "disk", "radius": "3 m"},
             "material": material
-            or {"angle_of_repose": "25 deg", "rolling_length": "5 cm", "exchange_rate": "10 /s", "bulk_density": "780 kg/m^3"},
+            or {
+                "angle_of_repose": "25 deg",
+                "rolling_length": "5 cm",
+                "exchange_rate": "10 /s",
+                "bulk_density": "780 kg/m^3",
+            },
             "source": source or [{"kind": "point", "at": ["0 m", "0 m"], "feed": "50 t/h"}],
             "grid": {"h": h},
         }
@@ -47,9 +52,8 @@ def test_material_from_physical_constants():
     assert case.material.bulk_density == 780.0
     assert case.units == units.Units()
     # the same material from Python, and beta, gamma given with units directly
-    assert sh.Material(angle_of_repose="25 deg", rolling_length="0.05 m", exchange_rate="10 /s", bulk_density=780.0) == (
-        case.material
-    )
+    material = sh.Material(angle_of_repose="25 deg", rolling_length="0.05 m", exchange_rate="10 /s", bulk_density=780.0)
+    assert material == case.material
     assert sh.Material(alpha=0.5, beta="2 cm/s", gamma="36 /h") == sh.Material(0.5, 0.02, 0.01)
 
 
@@ -95,7 +99,8 @@ def test_feed_in_1d_is_per_unit_width():
     case = _case(silo={"shape": "interval", "length": "6 m"},
                  source=[{"kind": "ball", "center": ["3 m"], "radius": "0.25 m", "feed": "5 t/h/m"}], h="0.1 m")
     assert case.source.terms[0].intensity == pytest.approx(q / 0.5, rel=1e-14)
-    point = _case(silo={"shape": "interval", "length": "6 m"}, source=[{"kind": "point", "at": ["3 m"], "feed": "5 t/h/m"}])
+    point = _case(silo={"shape": "interval", "length": "6 m"},
+                  source=[{"kind": "point", "at": ["3 m"], "feed": "5 t/h/m"}])
     assert point.source.terms[0].mass == pytest.approx(q, rel=1e-14)
     assert units.Units().of("volume", 1) == "m^2" and units.Units().of("mass", 1) == "kg/m"
 
@@ -129,19 +134,27 @@ def test_a_dimensionless_case_is_unchanged():
     [
         ({"silo": {"shape": "disk", "radius": "3 s"}}, "silo.radius: must be a length (got '3 s')"),
         ({"material": {"alpha": 0.5}}, "source[0].feed: needs [material] bulk_density"),
-        ({"material": {"angle_of_repose": 25}}, "material.angle_of_repose: needs a unit of angle, e.g. '25 deg' (got 25)"),
+        ({"material": {"angle_of_repose": 25}},
+         "material.angle_of_repose: needs a unit of angle, e.g. '25 deg' (got 25)"),
         ({"material": {"angle_of_repose": "25 m"}}, "material.angle_of_repose: must be an angle (got '25 m')"),
-        ({"material": {"angle_of_repose": "95 deg"}}, "material.angle_of_repose: must be less than 90 deg (got '95 deg')"),
-        ({"material": {"alpha": 0.5, "angle_of_repose": "25 deg"}}, "material.angle_of_repose: give alpha or angle_of_repose, not both"),
+        ({"material": {"angle_of_repose": "95 deg"}},
+         "material.angle_of_repose: must be less than 90 deg (got '95 deg')"),
+        ({"material": {"alpha": 0.5, "angle_of_repose": "25 deg"}},
+         "material.angle_of_repose: give alpha or angle_of_repose, not both"),
         ({"material": {"rolling_length": "5 cm"}}, "material.rolling_length: needs material.exchange_rate (β = ℓ·γ)"),
         ({"material": {"exchange_rate": "1 /s"}}, "material.exchange_rate: needs material.rolling_length (β = ℓ·γ)"),
         ({"material": {"rolling_length": "5 cm", "exchange_rate": "1 /s", "beta": 1.0}},
          "material.rolling_length: give beta and gamma or rolling_length and exchange_rate, not both"),
-        ({"material": {"bulk_density": "780 kg/m^2"}}, "material.bulk_density: must be a density (mass per volume) (got '780 kg/m^2')"),
-        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "50 m/h"}]}, "source[0].feed: must be a mass per time (got '50 m/h')"),
-        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "50 t/h", "mass": 1.0}]}, "source[0].feed: give mass or feed, not both"),
-        ({"source": [{"kind": "ball", "center": ["0 m", "0 m"], "radius": "1 m"}]}, "source[0].intensity: missing (or give feed, with [material] bulk_density)"),
-        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "fifty tonnes"}]}, "source[0].feed: is not a quantity with units (got 'fifty tonnes')"),
+        ({"material": {"bulk_density": "780 kg/m^2"}},
+         "material.bulk_density: must be a density (mass per volume) (got '780 kg/m^2')"),
+        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "50 m/h"}]},
+         "source[0].feed: must be a mass per time (got '50 m/h')"),
+        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "50 t/h", "mass": 1.0}]},
+         "source[0].feed: give mass or feed, not both"),
+        ({"source": [{"kind": "ball", "center": ["0 m", "0 m"], "radius": "1 m"}]},
+         "source[0].intensity: missing (or give feed, with [material] bulk_density)"),
+        ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "fifty tonnes"}]},
+         "source[0].feed: is not a quantity with units (got 'fifty tonnes')"),
         ({"grid": {"h": "0.1 kg"}}, "grid.h: must be a length (got '0.1 kg')"),
         ({"grid": {"h": "0.1"}}, "grid.h: must be a positive number (got '0.1')"),
     ],
