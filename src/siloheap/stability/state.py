@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from ..evolution.grid.scheme import SemiDiscrete, iterations_converged, mean_intensity, newton_similarity
+from ..evolution.grid.second import SecondOrder
 from ..evolution.loop import Evolution
 from ..problem.options import EvolutionOptions
 from ..problem.sources import Source
@@ -141,7 +142,7 @@ def interpolate_state(state, grid):
 
 def similarity_state(
     case, h=None, c_reference=C_REFERENCE, tol=EVOLUTION_TOL, tie="mean", newton=True, start=None,
-    max_nodes=EVOLUTION_MAX_NODES,
+    max_nodes=EVOLUTION_MAX_NODES, order=1,
 ):  # fmt: skip
     """The scheme's discrete similarity state (U, V, c) for the case's intensity.
 
@@ -173,13 +174,18 @@ def similarity_state(
         Start Newton from this state (of any grid of the same silo) instead.
     max_nodes : int
         See above.
+    order : {1, 2}
+        The scheme whose state it is: the first-order scheme (default) or the
+        second-order one (:class:`~siloheap.evolution.grid.second.SecondOrder`; the
+        reference evolution, when needed, is the first-order one, and Newton's method
+        takes its state to the second-order scheme's).
 
     Returns
     -------
     SimilarityState
     """
     t_start = time.perf_counter()
-    semi = SemiDiscrete.from_case(case, h=h, tie=tie)
+    semi = (SecondOrder if order == 2 else SemiDiscrete).from_case(case, h=h, tie=tie)
     c = mean_intensity(semi)
     if not c > 0:
         raise ValueError("the source pours no mass on the grid")
@@ -193,7 +199,9 @@ def similarity_state(
         coarse_h = _coarse_spacing(semi.grid)
         if coarse_h is not None:
             t0 = time.perf_counter()
-            start = similarity_state(case, h=coarse_h, c_reference=c_reference, tol=tol, tie=tie, max_nodes=max_nodes)
+            start = similarity_state(
+                case, h=coarse_h, c_reference=c_reference, tol=tol, tie=tie, max_nodes=max_nodes, order=order
+            )
             timings["coarse"] = time.perf_counter() - t0
     if newton and start is not None:
         U0, V0 = interpolate_state(start, semi.grid)

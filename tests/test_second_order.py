@@ -1,0 +1,202 @@
+"""The second-order grid scheme (siloheap.evolution.grid.second): its Jacobian, its step, its orders.
+
+The scheme integrates d(u, v)/dt = R(u, v) = (e v, G + f − e v), e = γ(α − |D₂u|), with the
+Godunov slope of smoothness-weighted ENO2 differences and the upwind flux −β v_face s with
+reconstructed face values, in Heun's SSP Runge–Kutta 2 on the semi-implicit stage
+(docs/method.md §5.7).
+
+Exact solutions used: the 1D similarity solution of the paper's Table 1 case (docs/method.md §3:
+f = 0.1 on [0.45, 0.55], Ω = (0, 1), α = β = γ = 1; V = F(L)/(γαL) + |G|/(αβ),
+U' = αG/(βF(L)/(γL) + |G|), G(x) = xF(L)/L − F(x)); the continuum's critical intensity of the 1D box
+[0.4, 0.6], c* = 0.1794 (docs/stability.md §4).
+"""
+
+import numpy as np
+import pytest
+
+import siloheap as sh
+from siloheap.discretisations.grid import Grid
+from siloheap.evolution.grid import kernels, second
+from siloheap.evolution.grid.scheme import newton_similarity
+from siloheap.evolution.grid.second import SecondOrder, step_second_numpy
+from siloheap.solutions.exact import exact_at
+from siloheap.stability.scan import scan
+from siloheap.stability.state import similarity_state
+
+MATERIAL = sh.Material(0.9, 1.3, 0.7)
+SILOS = {
+    "interval": (sh.Interval(1.0), 0.05),
+    "square": (sh.Rectangle((1.0, 0.8)), 0.1),
+    "lshape": (sh.LShape(1.0), 0.125),
+}
+#: The continuum's critical intensity of the 1D box (docs/stability.md §4).
+C_STAR_CONTINUUM = 0.1794
+
+
+def table1_case(h, **evolution):
+    options = sh.EvolutionOptions(**evolution) if evolution else None
+    kwargs = {} if options is None else {"evolution": options}
+    return sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=h, **kwargs)
+
+
+def _smooth_state(grid, seed):
+    """A random smooth state: low cosine modes in u, a positive v, a random source f."""
+    rng = np.random.default_rng(seed)
+    lower, upper = grid.points.min(axis=0), grid.points.max(axis=0)
+    x = (grid.points - lower) / (upper - lower)
+    u = np.zeros(len(x))
+    for kx in range(4):
+        for ky in range(4 if grid.dim == 2 else 1):
+            mode = np.cos(np.pi * kx * x[:, 0]) * (np.cos(np.pi * ky * x[:, 1]) if grid.dim == 2 else 1.0)
+            u += rng.normal() / (1 + kx + ky) ** 2 * mode
+    v = 0.2 + 0.1 * np.cos(np.pi * x[:, 0] * rng.uniform(1, 2)) ** 2
+    f = grid.from_nodes(rng.random(len(x)), fill=0.0)
+    return u, v, f
+
+
+@pytest.mark.parametrize("silo", sorted(SILOS))
+def test_jacobian_is_the_derivative_of_the_second_order_rate(silo):
+    """The Jacobian assembled from the second-order pieces' partials equals central differences of
+    the rate on a smooth random state (Taylor: O(ε²) where no branch ties; ε = 1e-6), to 1e-6 of
+    its largest entry, on a vertex-centred interval and rectangle (walls on nodes) and on the
+    cell-centred L-shape (walls on faces). The identities wᵀJ = 0 (mass balance) and J(1, 0) = 0
+    (translation) hold to round-off (1e-12)."""
+    grid = Grid(*SILOS[silo])
+    u, v, f = _smooth_state(grid, seed=3)
+    semi = SecondOrder(grid, MATERIAL, f)
+    x = np.concatenate([u, v])
+    J = semi.jacobian(x).toarray()
+    eps = 1e-6
+    columns = [(semi.rate_vector(x + eps * e) - semi.rate_vector(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]
+    scale = np.abs(J).max()
+    assert np.abs(J - np.column_stack(columns)).max() < 1e-6 * scale
+    right, left = semi.null_vectors()
+    assert np.abs(left @ J).max() < 1e-12 * scale
+    assert np.abs(J @ right).max() < 1e-12 * scale
+
+
+def _step(grid, u, v, f, dt, step=step_second_numpy):
+    params = kernels.step_parameters(1 / grid.h, 1 / grid.h, MATERIAL.alpha, MATERIAL.beta, MATERIAL.gamma, dt)
+    u_out, v_out = np.full(grid.shape, np.nan), np.full(grid.shape, np.nan)
+    stats = np.empty((grid.shape[0] + 1, kernels.N_STATS))
+    step(u, v, f, grid.mask.astype(np.uint8), 1 / grid.extents[0], 1 / grid.extents[1], params, u_out, v_out, stats)
+    return u_out, v_out, kernels.StepStats(*stats[-1])
+
+
+@pytest.mark.parametrize("silo", sorted(SILOS))
+def test_a_step_conserves_mass_keeps_v_positive_and_follows_the_rate(silo):
+    """On a random state (v zero at 40 % of the nodes, a random source): Σ|cell|(u + v) grows by
+    exactly Δt Σ|cell| f (1e-12 relative), v stays ≥ 0 at Δt = 1/(outflow-and-erosion rate of both
+    stages), and (step − x)/Δt = R(x) + O(Δt): the difference from the second-order rate halves
+    with Δt (Heun on the semi-implicit stage is consistent with R). Inactive nodes are unchanged."""
+    grid = Grid(*SILOS[silo])
+    rng = np.random.default_rng(7)
+    n = grid.n_active
+    u = grid.from_nodes(rng.random(n), fill=0.0)
+    v = grid.from_nodes(0.3 * rng.random(n) * (rng.random(n) > 0.4), fill=0.0)
+    f = grid.from_nodes(rng.random(n) * (rng.random(n) > 0.6), fill=0.0)
+    vol = grid.volume
+    _, _, stats = _step(grid, u, v, f, 1e-9)
+    dt = 1.0 / stats.outflow_max
+    for _ in range(3):  # the rate of the step taken is reported by the step: shrink until it is met
+        u_out, v_out, stats = _step(grid, u, v, f, dt)
+        if dt * stats.outflow_max <= 1:
+            break
+        dt = 1.0 / stats.outflow_max
+    mass = (vol * (u + v)).sum()
+    assert abs((vol * (u_out + v_out)).sum() - mass - dt * (vol * f).sum()) < 1e-12 * mass
+    assert v_out[grid.mask].min() >= 0
+    inactive = ~grid.mask
+    assert np.array_equal(u_out[inactive], u[inactive]) and np.array_equal(v_out[inactive], v[inactive])
+    semi = SecondOrder(grid, MATERIAL, f)
+    rate = semi.rate_vector(np.concatenate([grid.to_nodes(u), grid.to_nodes(v)]))
+    errors = []
+    for dt in (1e-4, 5e-5):
+        u_out, v_out, _ = _step(grid, u, v, f, dt)
+        got = np.concatenate([grid.to_nodes(u_out - u), grid.to_nodes(v_out - v)]) / dt
+        errors.append(np.abs(got - rate).max())
+    assert errors[1] / errors[0] == pytest.approx(0.5, abs=0.05)
+
+
+@pytest.fixture(scope="module")
+def table1_states():
+    """The second-order scheme's discrete similarity states of the Table 1 case (Newton's method from
+    the first-order state) and their errors against the exact solution at the nodes."""
+    rows = []
+    for h in (0.01, 0.005, 0.0025, 0.00125):
+        case = table1_case(h)
+        first = similarity_state(case)
+        semi = SecondOrder.from_case(case)
+        U, V, c, residual, _ = newton_similarity(semi, first.U, first.V)
+        U_ex, V_ex, _ = exact_at(case, semi.grid.points)
+        rows.append({
+            "h": h, "U": U, "V": V, "residual": residual,
+            "U_err": np.abs(U - (U_ex - U_ex.min())).max(), "V_err": np.abs(V - V_ex).max(),
+            "U_first": np.abs(first.U - (U_ex - U_ex.min())).max(), "V_first": np.abs(first.V - V_ex).max(),
+        })  # fmt: skip
+    return rows
+
+
+def test_table1_similarity_state_is_second_order(table1_states):
+    """Table 1 case, the discrete similarity state against the exact one at the nodes: ‖U − u‖∞ at
+    fitted order ≥ 1.8 and ‖V − v‖∞ at ≥ 1.5 over h = 0.01 … 0.00125 (measured 2.01 and 1.97:
+    U 1.92e-5, 4.85e-6, 1.18e-6, …; V 1.59e-5, 4.10e-6, 1.05e-6, …), and ‖V − v‖∞ at h = 0.01 at
+    least 10× below the first-order scheme's 4.50e-4 (measured 1.59e-5, 28×). Newton's residual
+    below 1e-10 c."""
+    hs = np.log([row["h"] for row in table1_states])
+    for key, order in (("U_err", 1.8), ("V_err", 1.5)):
+        slope = np.polyfit(hs, np.log([row[key] for row in table1_states]), 1)[0]
+        assert slope >= order, (key, slope)
+    first = table1_states[0]
+    assert first["V_first"] == pytest.approx(4.5e-4, rel=1e-3)
+    assert first["V_err"] <= first["V_first"] / 10
+    assert first["U_err"] < 2.5e-5
+    assert max(row["residual"] for row in table1_states) < 1e-10
+
+
+def test_the_evolution_settles_at_the_second_order_state():
+    """The second-order step, run by the evolution loop with the unchanged stop rule (tol 1e-5) on
+    the Table 1 case at h = 0.02, stops at similarity (no limiter chatter: measured t = 42.4, 1565
+    steps; the first-order run 39.4, 1459 steps), mass balanced to 1e-12, v ≥ 0 throughout, at the
+    second-order scheme's discrete similarity state within the stop rule's accuracy (max|u − U| below
+    20 tol max U, measured 5e-7 relative)."""
+    case = table1_case(0.02, tol=1e-5, backend="numpy")
+    evolution = sh.Evolution(case)
+    evolution.stepper.kernel = step_second_numpy
+    result = evolution.run()
+    assert result.converged and result.meta["stop"] == "similarity"
+    poured = result.t * 0.01
+    assert abs(evolution.mass(result) - poured) < 1e-12 * poured
+    semi = SecondOrder.from_case(case)
+    first = similarity_state(case)
+    U, V, _, _, _ = newton_similarity(semi, first.U, first.V)
+    u = evolution.stepper.to_nodes(result.u) if np.ndim(result.u) > 1 else np.asarray(result.u)
+    u = u - u.min()
+    assert np.abs(u - U).max() < 20 * 1e-5 * U.max()
+
+
+def test_second_order_critical_intensity_of_the_1d_box():
+    """The 1D box [0.4, 0.6], α = β = γ = 1: c* of the second-order scheme's own linearisation at
+    h = 0.01 within 2e-3 of the continuum's 0.1794 (measured 0.17949: 9e-5 away, the continuum's own
+    extrapolation error is ±1e-4; the first-order scheme's is 0.1880), and the same at h = 0.02
+    (measured 0.17951) to 1e-4."""
+    results = {}
+    for h in (0.02, 0.01):
+        case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=h)
+        state = similarity_state(case, order=2)
+        assert isinstance(state.semi, SecondOrder)
+        results[h] = scan(case, cs=[0.17, 0.19], modes=3, state=state, xtol=1e-9)["c_star"]
+    assert results[0.01] == pytest.approx(C_STAR_CONTINUUM, abs=2e-3)
+    assert results[0.02] == pytest.approx(results[0.01], abs=1e-4)
+
+
+def test_van_leer_limiter_is_second_order_on_smooth_data_and_bounded():
+    """ψ(a, b) = 2ab/(a + b) where ab > 0: ψ(a, a) = a, ψ(a, a(1 + δ)) = a(1 + δ/2) + O(δ²), and
+    0 ≤ ψ/a ≤ 2 min(1, b/a) (so v^L lies between v_a and v_b); 0 where ab ≤ 0."""
+    a = np.array([1.0, 1.0, 2.0, -1.0, 1.0])
+    b = np.array([1.0, 1.001, 0.1, 3.0, -1.0])
+    psi = second.limiter(a, b)
+    assert psi[0] == 1.0
+    assert psi[1] == pytest.approx(1.0005, abs=1e-6)
+    assert 0 < psi[2] <= 2 * 0.1
+    assert psi[3] == 0 and psi[4] == 0
