@@ -229,3 +229,186 @@ def test_a_moving_ball_leaving_the_silo_is_still_caught_with_capped_samples():
     silo = sh.Rectangle((1.0, 1.0))
     ball = sh.Ball(None, radius=1e-6, intensity=1.0, path=[[0, 0.3, 0.5], [5, 1.0 - 9e-7, 0.5]])
     _refused(lambda: ball.validate(silo, "source[0]"), "source[0].path")
+
+
+# --- checkpoints validated field by field ---------------------------------------------------
+
+
+def _checkpoint(tmp_path):
+    """A checkpoint of a short run on the interval (40 steps), and the evolution to resume it."""
+    from siloheap.evolution.loop import Evolution
+    from siloheap.evolution.trackers import Checkpoint
+
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=0.05)
+    evolution = Evolution(case, case.evolution.replace(max_steps=40))
+    path = tmp_path / "state.npz"
+    evolution.run(trackers=[Checkpoint(path, 1e9)])
+    return evolution, path
+
+
+def _tampered(path, out, **changes):
+    import json
+
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    for key, value in changes.items():
+        if key in meta:
+            meta[key] = value
+        else:
+            arrays[key] = value
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(out, **arrays)
+    return out
+
+
+def test_a_checkpoint_resumes_with_its_mass_balance(tmp_path):
+    """The untouched checkpoint passes: Σ|cell|(u + v) = poured to round-off (the scheme conserves mass)."""
+    evolution, path = _checkpoint(tmp_path)
+    state = evolution.resume(path)
+    mass = evolution.stepper.mass(state.u, state.v)
+    assert mass == pytest.approx(state.poured, rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (lambda u, v: {"u": u.astype(np.int64)}, "int64"),
+        (lambda u, v: {"u": u > 0}, "bool"),
+        (lambda u, v: {"t": -100.0}, "t = -100"),
+        (lambda u, v: {"steps": -3}, "negative"),
+        (lambda u, v: {"v": -v - 1e-3}, "negative"),
+        (lambda u, v: {"u": np.where(np.arange(u.size) == 3, np.nan, u)}, "not finite"),
+        (lambda u, v: {"u": 3 * u}, "mass"),  # the mass off by 200 %
+        (lambda u, v: {"poured": 1e-3}, "mass"),
+        (lambda u, v: {"v": v[:-1]}, "shapes"),
+        (lambda u, v: {"snapshot_t": np.array([5.0, 1.0]), "snapshot_u": np.zeros((2, u.size)),
+                       "snapshot_v": np.zeros((2, u.size))}, "snapshot times"),  # fmt: skip
+    ],
+)
+def test_an_edited_checkpoint_is_refused_field_by_field(tmp_path, change, words):
+    """Wrong dtype, sign, finiteness, shape, or a mass that is not what was poured: one line naming resume."""
+    evolution, path = _checkpoint(tmp_path)
+    with np.load(path) as data:
+        u, v = data["u"], data["v"]
+    bad = _tampered(path, tmp_path / "bad.npz", **change(u, v))
+    message = _refused(lambda: evolution.resume(bad), "resume")
+    assert words in message
+
+
+def test_an_edited_checkpoint_is_exit_2_for_evolve(tmp_path):
+    """`evolve --resume` of a checkpoint whose u was tripled: exit 2, one line, not a 'converged' run."""
+    evolution, path = _checkpoint(tmp_path)
+    with np.load(path) as data:
+        u = data["u"]
+    bad = _tampered(path, tmp_path / "bad.npz", u=3 * u)
+    case = tmp_path / "case.toml"
+    case.write_text('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "box"\nlower = [0.4]\n'
+                    'upper = [0.6]\nintensity = 1.0\n[grid]\nh = 0.05\n')  # fmt: skip
+    out = _cli("evolve", case, "--resume", bad, "--json")
+    assert out.returncode == 2, out.stderr
+    assert out.stdout == "" and out.stderr.startswith("siloheap: error: resume:")
+
+
+# --- the evolution's time scale -------------------------------------------------------------
+
+
+def test_t_max_1e9_runs_as_the_default_t_max():
+    """t_max = 1e9 at h = 0.002: the collapse threshold follows the run's first Δt, not t_max.
+
+    The run is the default run to 60 steps: bit for bit the same u, v and t (DT_MIN_RTOL · t_max
+    = 1e-3 was above its Δt = 8e-4, and its first step "collapsed").
+    """
+    from siloheap.evolution.loop import Evolution
+
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=0.002)
+    runs = [Evolution(case, case.evolution.replace(max_steps=60, t_max=t_max)).run() for t_max in (1000.0, 1e9)]
+    assert runs[1].steps == 60
+    assert np.array_equal(runs[0].u, runs[1].u) and np.array_equal(runs[0].v, runs[1].v)
+    assert runs[0].t == runs[1].t
+
+
+def test_a_tiny_t_max_ends_at_t_max():
+    """t_max = 1e-13: the run takes its steps to t_max and stops there; mass = poured = ∫f · t (to round-off).
+
+    Exact: the box pours intensity · width = 0.2 per unit time.
+    """
+    from siloheap.evolution.loop import Evolution
+
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=0.05)
+    result = Evolution(case, case.evolution.replace(t_max=1e-13)).run()
+    assert result.meta["stop"] == "t_max" and result.t == pytest.approx(1e-13, rel=1e-12)
+    assert result.poured == pytest.approx(0.2e-13, rel=1e-12)
+    assert result.mass == pytest.approx(result.poured, rel=1e-12)
+
+
+def test_a_snapshot_below_the_time_resolution_is_refused():
+    """A snapshot at 1e-10 in a run to t_max = 1000 (time tolerance 1e-9) would be passed unseen: refused."""
+    from siloheap.evolution.loop import Evolution
+
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=0.05)
+    evolution = Evolution(case, case.evolution.replace(snapshots=[1e-10, 1.0]))
+    _refused(lambda: evolution.run(), "evolution.snapshots")
+
+
+@pytest.mark.parametrize("tol", [1.0, 100.0])
+def test_a_tolerance_of_1_or_more_is_refused(tol):
+    """tol is a relative spread of δu: at 1 or more every state 'is similar'; refused naming evolution.tol."""
+    from siloheap.problem.options import EvolutionOptions
+
+    _refused(lambda: EvolutionOptions(tol=tol), "evolution.tol")
+
+
+# --- small systems: the dense eigen-solver ---------------------------------------------------
+
+
+def _neumann_laplacian(n):
+    import scipy.sparse as sp
+
+    main = np.full(n, -2.0)
+    main[[0, -1]] = -1.0
+    return sp.diags([np.ones(n - 1), main, np.ones(n - 1)], [-1, 0, 1], format="csr")
+
+
+@pytest.mark.parametrize("n", [6, 12, 30])
+def test_small_systems_are_solved_densely_with_the_null_mode_removed(monkeypatch, n):
+    """The Neumann Laplacian of n points, its constant null mode removed.
+
+    Exact: its eigenvalues are −4 sin²(kπ/2n), k = 0..n−1; without k = 0 the rightmost
+    are k = 1, 2, 3. n = 30 is forced dense (DENSE_SIZE raised).
+    """
+    from siloheap import eigen
+
+    J = _neumann_laplacian(n)
+    ones = np.ones(n)
+    exact = -4 * np.sin(np.arange(1, 4) * np.pi / (2 * n)) ** 2
+    monkeypatch.setattr(eigen, "DENSE_SIZE", max(eigen.DENSE_SIZE, n))
+    lam, vec, info = eigen.rightmost_eigenvalues(J, 3, null=(ones, ones))
+    assert info["dense"]
+    np.testing.assert_allclose(lam.real, exact, rtol=1e-10, atol=1e-13)
+    assert np.all(lam.imag == 0) and info["residual"] < 1e-12
+
+
+def test_more_modes_than_unknowns_are_refused():
+    """Asking 42 eigenvalues of a 42-unknown system with its null mode removed: refused naming modes."""
+    from siloheap import eigen
+
+    ones = np.ones(42)
+    _refused(lambda: eigen.rightmost_eigenvalues(_neumann_laplacian(42), 42, null=(ones, ones)), "modes")
+
+
+def test_a_9_node_grid_converges_and_keeps_its_result(tmp_path, write_case):
+    """1D, 9 nodes: the evolution converges and its stability check runs densely (was ARPACK's exit 70).
+
+    Exact: mass = poured = 0.2 t (box of width 0.2, intensity 1), to round-off.
+    """
+    import json
+
+    case = write_case('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "box"\nlower = [0.375]\n'
+                      'upper = [0.625]\nintensity = 1.0\n[grid]\nh = 0.125\n')  # fmt: skip
+    out = _cli("evolve", case, "--json")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["converged"] and summary["nodes"] == 9
+    assert summary["poured"] == pytest.approx(0.25 * summary["t"], rel=1e-12)
+    assert abs(summary["mass_error"]) < 1e-12

@@ -43,6 +43,7 @@ __all__ = [
     "NCV_MIN",
     "ARPACK_TOL",
     "SAME_RTOL",
+    "DENSE_SIZE",
     "rightmost_eigenvalues",
 ]
 
@@ -68,6 +69,10 @@ NCV_MIN = 40
 ARPACK_TOL = 1e-10
 #: Eigenvalues closer than this (relative to 1 + |λ|) are the same one.
 SAME_RTOL = 1e-6
+#: Systems this small are solved densely (all eigenvalues, LAPACK), as are those whose
+#: window ARPACK cannot take (it needs k + 1 < ncv ≤ N: a 1D grid of 9 nodes, N = 18,
+#: cannot give a window of 16).
+DENSE_SIZE = 16
 
 
 class _Window:
@@ -175,9 +180,17 @@ def rightmost_eigenvalues(
         Shifts, window radii, solves, seconds spent factorising and in ARPACK,
         and the largest relative residual ‖Jx − λx‖/(‖J‖₁‖x‖).
     """
+    from .errors import CaseError
+
+    if modes > J.shape[0] - (1 if null is not None else 0):
+        raise CaseError(
+            "modes", f"{modes} eigenvalues asked of a system of {J.shape[0]} unknowns: at most {J.shape[0] - 1}"
+        )
+    window = max(window, modes)
+    if J.shape[0] <= max(DENSE_SIZE, window + 2):
+        return _dense_rightmost(J, modes, null, subspace)
     rng = np.random.default_rng(seed)
     v0 = rng.standard_normal(J.shape[0])
-    window = max(window, modes)
     found_l, found_v = [], []
     info = {"shifts": [], "radii": [], "solves": 0, "factorise_s": 0.0, "arnoldi_s": 0.0}
     plan = list(frequencies) if frequencies is not None else None
@@ -235,5 +248,36 @@ def rightmost_eigenvalues(
     res = [
         np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
     ]
+    info["residual"] = float(max(res)) if res else 0.0
+    return lam, vec, info
+
+
+def _dense_rightmost(J, modes, null, subspace):
+    """The rightmost eigenvalues of a small system from all of them (LAPACK), on the range of P (and Π).
+
+    The eigenvectors of the projected matrix ΠPJΠ outside the range of ΠP (the removed
+    null mode, the other symmetry classes: eigenvalue 0 there) are dropped.
+    """
+    import scipy.linalg
+
+    N = J.shape[0]
+    eye = np.eye(N)
+    if null is not None:
+        e, w = null
+        eye = eye - np.outer(e, w) / float(w @ e)
+    if subspace is not None:
+        eye = np.column_stack([subspace(eye[:, k]) for k in range(N)])
+    A = eye @ J.toarray() @ eye
+    lam, vec = scipy.linalg.eig(A)
+    inside = np.linalg.norm(eye @ vec - vec, axis=0) <= 1e-8 * np.linalg.norm(vec, axis=0)
+    lam_u, vec_u = _upper_half(lam[inside], vec[:, inside], SAME_RTOL)
+    order = np.argsort([-z.real for z in lam_u])[:modes]
+    lam = np.array([lam_u[k] for k in order], dtype=complex)
+    vec = np.column_stack([vec_u[k] for k in order]) if len(order) else np.zeros((N, 0), complex)
+    norm = abs(J).sum(axis=0).max()
+    res = [
+        np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
+    ]
+    info = {"shifts": [], "radii": [], "solves": 0, "factorise_s": 0.0, "arnoldi_s": 0.0, "dense": True}
     info["residual"] = float(max(res)) if res else 0.0
     return lam, vec, info

@@ -115,21 +115,40 @@ class TimeStepController:
     targets : iterable of float
         Times the steps must land on exactly (snapshots and t_max).
     scale : float
-        Time scale of the run (for the relative tolerances).
+        Time scale of the run, its t_max (for the relative tolerances).
+    step : float, optional
+        The run's own step scale, its first stable Δt (safety / first rate): a Δt
+        DT_MIN_RTOL of it is a collapse, whatever t_max is (with t_max = 1e9 a collapse
+        threshold of DT_MIN_RTOL · t_max = 1e-3 failed the first step at h = 0.01).
+
+    Raises
+    ------
+    CaseError
+        ``evolution.snapshots`` for a target time closer to 0 than the time tolerance
+        (it would be passed unseen).
     """
 
-    def __init__(self, safety, targets, scale):
+    def __init__(self, safety, targets, scale, step=None):
+        from ..errors import CaseError
+
         self.safety = safety
         self.targets = sorted(set(targets))
-        self.scale = max(scale, 1.0)
+        self.scale = float(scale) if scale > 0 else 1.0
         #: The tolerances in time units: times closer than time_tol are equal, a Δt not
-        #: above dt_min is a collapse.
+        #: above dt_min is a collapse (dt_min ≤ time_tol: a step shortened to land on a
+        #: target never collapses).
         self.time_tol = TIME_RTOL * self.scale
-        self.dt_min = DT_MIN_RTOL * self.scale
+        self.dt_min = DT_MIN_RTOL * (self.scale if step is None or not step > 0 else min(self.scale, step))
+        early = [s for s in self.targets if s <= self.time_tol]
+        if early:
+            raise CaseError(
+                "evolution.snapshots",
+                f"{early[0]:g} is below the time resolution {self.time_tol:.3g} of a run to t_max = {self.scale:g}",
+            )
 
     def next_target(self, t):
         """The first target after t."""
-        return next(s for s in self.targets if s > t + self.time_tol)
+        return next((s for s in self.targets if s > t + self.time_tol), self.targets[-1])
 
     def propose(self, t, rate, target):
         """Δt for a step from t at this stability rate, and whether it lands on target (:func:`propose`).

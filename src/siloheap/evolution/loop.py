@@ -136,12 +136,11 @@ class Evolution:
             If the file is not a readable checkpoint, or was written for another
             case or with other numerical options (the message names them).
         """
-        from .trackers import check_resumable, load_checkpoint
+        from .trackers import check_resumable, check_state, load_checkpoint
 
         saved_case, saved_options, state = load_checkpoint(path)
         check_resumable(path, saved_case, saved_options, self.case, self.options)
-        if state.u.shape != self.stepper.shape:
-            raise CaseError("resume", f"the checkpoint has grid shape {state.u.shape}, the case {self.stepper.shape}")
+        check_state(path, state, self.stepper)
         return state
 
     def run(self, state=None, trackers=(), wall_time=None):
@@ -174,7 +173,9 @@ class Evolution:
         trackers = [*self.stop_rules(), Snapshots(opts.snapshots), *trackers]
         # A step lands on the time the source becomes constant: every step after it is a static source's.
         since = [stepper.constant_after] if 0 < stepper.constant_after < opts.t_max else []
-        control = TimeStepController(opts.safety, [*opts.snapshots, opts.t_max, *since], opts.t_max)
+        control = TimeStepController(
+            opts.safety, [*opts.snapshots, opts.t_max, *since], opts.t_max, step=opts.safety / stepper.first_rate
+        )
         u_new, v_new = np.empty_like(state.u), np.empty_like(state.v)
         start = time.monotonic()
         reason = None

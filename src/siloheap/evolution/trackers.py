@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import CaseError
 from ..results import write_atomic
 from ..problem.options import NUMERICAL_OPTIONS
+from .checkpoint_fields import CHECKPOINT_MASS_RTOL, check_fields, check_state
 from .state import State
 
 __all__ = [
@@ -47,6 +48,8 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "check_resumable",
+    "check_state",
+    "CHECKPOINT_MASS_RTOL",
 ]
 
 #: Seconds between progress-bar refreshes.
@@ -526,6 +529,7 @@ def load_checkpoint(path):
         ok = number if kind is float else isinstance(value, kind) and not (kind is int and isinstance(value, bool))
         if not ok:
             raise CaseError("resume", f"{name!r} is an incomplete checkpoint: its {key!r} is missing or wrong")
+    check_fields(name, meta, arrays)
     state = State(
         u=arrays["u"].copy(),
         v=arrays["v"].copy(),

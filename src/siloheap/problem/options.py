@@ -82,6 +82,8 @@ class EvolutionOptions(schema.Table):
             schema.name(getattr(self, key), f"evolution.{key}", choices)
         for key in ("tol", "t_max"):
             object.__setattr__(self, key, schema.number(getattr(self, key), f"evolution.{key}"))
+        if not self.tol < 1:  # a relative spread: at 1 or more every state "is similar"
+            raise CaseError("evolution.tol", f"must be in (0, 1): a spread of δu relative to its mean (got {self.tol!r})")
         safety = schema.number(self.safety, "evolution.safety")
         if safety > 1:
             raise CaseError("evolution.safety", f"must be in (0, 1]: beyond 1 v can turn negative (got {safety!r})")
