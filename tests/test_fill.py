@@ -199,3 +199,27 @@ def test_fill_evolve_on_the_command_line(tmp_path):
     result = json.loads(run.stdout)
     assert result["method"] == "evolution" and "units" not in result and result["steps"] > 0
     assert result["stored_volume"] == pytest.approx(result["volume_rate"] * result["time_to_full"], rel=1e-12)
+
+
+def test_the_heap_when_it_touches_the_top(tmp_path):
+    """fill_with_heap: u(x, t_full) = U − max g + H on the nodes — it reaches H where it touches a flat top,
+    equals the reported heights at the wall, and lies under a conical roof H + tan θ · d everywhere."""
+    from siloheap.analyses.fill import fill_with_heap
+    from siloheap.discretisations.mesh import boundary_facets
+    from siloheap.problem.boundary import nearest_part
+
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.5, 0.0], 0.2, SMALL)], h=0.1,
+                   material=sh.Material(alpha=0.5, beta=0.1, gamma=1.0))
+    summary, heap = fill_with_heap(case, 2.0)
+    wall = np.unique(boundary_facets(heap.cells))
+    assert heap.U.max() == pytest.approx(2.0, abs=1e-12)
+    assert heap.U[wall].min() == pytest.approx(summary.wall_height_min, abs=1e-12)
+    assert heap.U[wall].max() == pytest.approx(summary.wall_height_max, abs=1e-12)
+    summary, heap = fill_with_heap(case, 2.0, roof_angle="10 deg")
+    top = 2.0 + math.tan(math.radians(10)) * nearest_part(case.silo.boundary_parts(), heap.points)[1]
+    assert (heap.U - top).max() == pytest.approx(0.0, abs=1e-12)
+    figure = tmp_path / "heap.png"
+    run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", "examples/cases/wheat_silo.toml",
+                          "--height", "20 m", "--plot", str(figure)], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    assert figure.stat().st_size > 0

@@ -35,6 +35,7 @@ References
 docs/units.md §3 (the method and the measured tables); docs/method.md §2–§3.
 """
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -46,7 +47,7 @@ from ..problem.boundary import nearest_part, require_kinds
 from ..problem.domains import Disk, Interval
 from ..problem import units as _units
 
-__all__ = ["fill", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER", "T_MAX_FACTOR"]
+__all__ = ["fill", "fill_with_heap", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER", "T_MAX_FACTOR"]
 
 FILL_METHODS = ("auto", "exact", "fe", "evolution")
 #: Panels of the Gauss–Legendre quadrature of the exact profiles over the interval or
@@ -75,6 +76,7 @@ class _Profile(NamedTuple):
     U: np.ndarray  #: (k,) U there
     d: np.ndarray  #: (k,) d there
     U_wall: np.ndarray  #: U at the wall (its nodes)
+    result: object = None  #: the finite elements' SimilarityResult (None for the exact formulas)
 
 
 def _gauss_panels(length, breakpoints):
@@ -147,6 +149,7 @@ def _fe_profile(case):
         result.U,
         d,
         result.U[wall],
+        result,
     )
 
 
@@ -211,6 +214,16 @@ def _labels(case):
 
 
 def fill(case, height, roof_angle=None, method="auto"):
+    """The silo filled until its heap first touches the top; see :func:`fill_with_heap`.
+
+    Returns
+    -------
+    siloheap.outputs.FillResult
+    """
+    return _fill(case, height, roof_angle, method)[0]
+
+
+def fill_with_heap(case, height, roof_angle=None, method="auto"):
     """The silo filled until its heap first touches the top.
 
     Parameters
@@ -232,6 +245,10 @@ def fill(case, height, roof_angle=None, method="auto"):
     -------
     siloheap.outputs.FillResult
         In the case's units (SI for a case in units); ``units`` maps each field to its unit.
+    heap : siloheap.results.SimilarityResult or siloheap.results.EvolutionResult
+        The heap when it touches the top, for a figure: the similarity solution on its
+        nodes (the exact formulas' on the mesh of size h) with U replaced by the heap's
+        height U − max g + H, or the evolution's state then.
 
     Raises
     ------
@@ -239,6 +256,22 @@ def fill(case, height, roof_angle=None, method="auto"):
         A bad height or angle, a part of the boundary that is not a wall, a height the
         similarity heap exceeds already at its foot, an exact method where none exists.
     """
+    summary, profile = _fill(case, height, roof_angle, method)
+    if summary.method == "evolution":
+        return summary, profile
+    if profile.result is None:
+        from ..solutions.exact import exact_similarity
+
+        result = exact_similarity(case)
+    else:
+        result = profile.result
+    d = nearest_part(case.silo.boundary_parts(), result.points)[1]
+    g = result.U - math.tan(math.radians(summary.roof_angle)) * d
+    return summary, dataclasses.replace(result, U=result.U - float(g.max()) + summary.height)
+
+
+def _fill(case, height, roof_angle, method):
+    """The FillResult and what it was read from (a _Profile, or the evolution's result)."""
     parts = case.silo.boundary_parts()
     require_kinds(parts, range(len(parts)), ("wall",), "fill (open edges wait for their own issue)")
     H = _length(height, case, "height")
@@ -254,7 +287,7 @@ def fill(case, height, roof_angle=None, method="auto"):
     if method == "exact" and not _has_exact(case):
         raise CaseError("method", f"no exact similarity solution is known for this {case.silo.kind} case; use fe")
     profile = _exact_profile(case) if method == "exact" else _fe_profile(case)
-    return _result(case, profile, H, tan_theta, roof_angle)
+    return _result(case, profile, H, tan_theta, roof_angle), profile
 
 
 def _roof_slope(roof_angle):
@@ -345,7 +378,7 @@ def _by_evolution(case, H, tan_theta, roof_angle):
     wall = u[d <= WALL_LAYER * case.h]
     first = int(np.argmax(u - touch.top))
     density = case.material.bulk_density
-    return FillResult(
+    summary = FillResult(
         method="evolution",
         height=H,
         roof_angle=0.0 if roof_angle is None else math.degrees(math.atan(tan_theta)),
@@ -365,3 +398,4 @@ def _by_evolution(case, H, tan_theta, roof_angle):
         units=_labels(case),
         steps=result.steps,
     )
+    return summary, result

@@ -171,6 +171,7 @@ def build_parser():
     p.add_argument("--roof-angle", help="a conical roof rising from the wall at the height, e.g. '30 deg' (default: flat)")
     p.add_argument("--method", choices=("auto", "exact", "fe"), default="auto", help="the heap's shape (default: exact where it exists)")
     p.add_argument("--evolve", action="store_true", help="run the evolution from the empty silo instead of the similarity shape")
+    p.add_argument("--plot", help="save a figure of the heap when it touches the top (.png|.pdf|.svg)")
     p.add_argument("--json", action="store_true", help="print JSON")
     _memory_option(p)
 
@@ -473,13 +474,20 @@ def cmd_compare(args):
 
 
 def cmd_fill(args):
-    from ..analyses.fill import fill, labelled
+    from ..analyses.fill import fill_with_heap, labelled
     from ..problem.case import load_case
 
     if args.evolve and args.method != "auto":
         raise CaseError("--evolve", "the evolution is its own method: drop --method")
-    method = "evolution" if args.evolve else args.method
-    result = fill(load_case(args.case), args.height, roof_angle=args.roof_angle, method=method)
+    _check_path("--plot", args.plot, PLOT_SUFFIXES, avoid=[("case file", args.case)])
+    if args.plot:
+        _need_extra("--plot", "plot")
+    case, method = load_case(args.case), "evolution" if args.evolve else args.method
+    result, heap = fill_with_heap(case, args.height, roof_angle=args.roof_angle, method=method)
+    if args.plot:
+        from .plotting import plot_result
+
+        plot_result(heap, args.plot, title=f"{case.title or args.case}: full at H = {args.height}")
     _print(result if args.json else labelled(result), args.json, f"{args.case} filled to the top ({result.method})")
 
 
