@@ -200,3 +200,28 @@ def test_van_leer_limiter_is_second_order_on_smooth_data_and_bounded():
     assert psi[1] == pytest.approx(1.0005, abs=1e-6)
     assert 0 < psi[2] <= 2 * 0.1
     assert psi[3] == 0 and psi[4] == 0
+
+
+@pytest.mark.parametrize("silo", sorted(SILOS))
+def test_compiled_step_is_the_numpy_step(silo):
+    """The compiled second-order step (second_kernels.SecondKernel) equals the numpy step on random
+    states (v zero at 40 % of the nodes, a random source) of the interval, a rectangle and the
+    cell-centred L-shape: new u and v to 1e-12 relative to their largest change, the statistics to
+    1e-12 relative; inactive nodes unchanged."""
+    from siloheap.evolution.grid.second_kernels import second_step
+
+    grid = Grid(*SILOS[silo])
+    rng = np.random.default_rng(13)
+    n = grid.n_active
+    u = grid.from_nodes(rng.random(n), fill=0.0)
+    v = grid.from_nodes(0.3 * rng.random(n) * (rng.random(n) > 0.4), fill=0.0)
+    f = grid.from_nodes(rng.random(n) * (rng.random(n) > 0.6), fill=0.0)
+    compiled = second_step(grid.mask, 1 / grid.extents[0], 1 / grid.extents[1], (grid.h, grid.h))
+    u_np, v_np, stats_np = _step(grid, u, v, f, 2e-3)
+    u_nb, v_nb, stats_nb = _step(grid, u, v, f, 2e-3, step=compiled)
+    scale = max(np.abs(u_np - u).max(), np.abs(v_np - v).max())
+    assert np.abs(u_nb - u_np).max() < 1e-12 * scale
+    assert np.abs(v_nb - v_np).max() < 1e-12 * scale
+    np.testing.assert_allclose(np.array(stats_nb), np.array(stats_np), rtol=1e-12, atol=1e-14 * scale)
+    inactive = ~grid.mask
+    assert np.array_equal(u_nb[inactive], u[inactive]) and np.array_equal(v_nb[inactive], v[inactive])

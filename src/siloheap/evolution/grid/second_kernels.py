@@ -1,0 +1,259 @@
+r"""The second-order grid step compiled: the twin of :func:`.second.step_second_numpy`.
+
+Heun's SSP Runge–Kutta 2 on the semi-implicit stage of the second-order rate
+(docs/method.md §5.7): per direction, the weighted ENO2 differences in the Godunov
+slope and the upwind flux with smoothness-weighted face values of v, as
+:mod:`siloheap.evolution.grid.second` defines them, written as loops over the active
+nodes and the open faces. The numba functions take raw arrays and floats only: the
+node maps (the neighbour at −1 and +1 along each direction, the mirrored node beyond a
+wall) and the faces with the nodes beyond them are built once per grid, in numpy, by
+:func:`second_step`, which returns a step with the first-order step's signature. The
+tests compare it with the numpy version on random states (to 1e-12).
+
+References
+----------
+docs/method.md §5.7.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
+from .scheme import open_faces
+from .second import OUTER, SMOOTH_V, WALL_HALF, box_length
+
+__all__ = ["second_step", "SecondKernel"]
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _smoothness(left, right):
+    l2 = left * left
+    r2 = right * right
+    total = l2 + r2
+    return l2 * r2 / total if total > 0 else 0.0
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _weighted(d_a, d_b, B_a, B_b, c_a):
+    wa = c_a * B_b
+    wb = (1.0 - c_a) * B_a
+    total = wa + wb
+    if total > 0:
+        return (wa * d_a + wb * d_b) / total
+    return c_a * d_a + (1.0 - c_a) * d_b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _clip(value, up):
+    hi = max(2.0 * up, 0.0)
+    return min(max(value, 0.0), hi)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, e, supply, outflow, work):
+    """e, G + f and the outflow-and-erosion rate at the n active nodes (arrays of the node numbering)."""
+    n = u.shape[0]
+    dims = hs.shape[0]
+    g2 = work[0]
+    d = work[1]
+    B = work[2]
+    for k in range(n):
+        g2[k] = 0.0
+        supply[k] = f[k]
+        outflow[k] = 0.0
+    for q in range(dims):
+        h = hs[q]
+        for k in range(n):
+            d[k] = ((u[nxt[q, k]] - u[k]) - (u[k] - u[prev[q, k]])) / h
+        for k in range(n):
+            B[k] = _smoothness(d[k] - d[prev[q, k]], d[nxt[q, k]] - d[k])
+        for k in range(n):
+            m1 = (u[k] - u[prev[q, k]]) / h
+            p1 = (u[nxt[q, k]] - u[k]) / h
+            kp, kn = prev[q, k], nxt[q, k]
+            minus = m1 + 0.5 * _weighted(d[kp], d[k], B[kp], B[k], OUTER)
+            plus = p1 - 0.5 * _weighted(d[k], d[kn], B[k], B[kn], 1.0 - OUTER)
+            g = max(max(minus, -plus), 0.0)
+            g2[k] += g * g
+        for j in range(foff[q], foff[q + 1]):
+            a, b = fa[j], fb[j]
+            va, vb = v[a], v[b]
+            dm = vb - va
+            eps = (smooth[q] * 0.5 * (va + vb)) ** 2
+            dl = va - v[fal[j]] if fal[j] >= 0 else 0.0
+            dr = v[fbr[j]] - vb if fbr[j] >= 0 else 0.0
+            dda = dm - dl if fal[j] >= 0 else 0.0
+            ddb = dr - dm if fbr[j] >= 0 else 0.0
+            xc = _smoothness(dda, ddb) + eps
+            wl = _weighted(dl, dm, dda * dda + eps, xc, 0.5) if fal[j] >= 0 else dm
+            wr = _weighted(dr, dm, ddb * ddb + eps, xc, 0.5) if fbr[j] >= 0 else dm
+            s = (u[b] - u[a]) / h
+            if s > 0:
+                v_face = _clip(vb - 0.5 * wr, vb)
+                v_up = vb
+            else:
+                v_face = _clip(va + 0.5 * wl, va)
+                v_up = va
+            flux = -beta * v_face * s
+            supply[a] -= flux * inv[q, a]
+            supply[b] += flux * inv[q, b]
+            if v_up > 0:
+                ratio = v_face / v_up
+            else:
+                ratio = 2.0 if v_face > 0 else 0.0
+            rate = beta * abs(s) * ratio
+            if s > 0:
+                outflow[b] += rate * inv[q, b]
+            else:
+                outflow[a] += rate * inv[q, a]
+    for k in range(n):
+        e[k] = gamma * (alpha - math.sqrt(g2[k]))
+        outflow[k] += max(-e[k], 0.0)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stage(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u_new, v_new, out, work):
+    """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v)."""
+    e = work[3]
+    supply = work[4]
+    _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, e, supply, out, work)
+    for k in range(u.shape[0]):
+        vn = (v[k] + dt * supply[k]) / (1.0 + dt * e[k])
+        v_new[k] = vn
+        u_new[k] = u[k] + dt * e[k] * vn
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _step(
+    u, v, f, index, nx, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt,
+    u_out, v_out, stats, nodes, work,
+):  # fmt: skip
+    """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics."""
+    n = index.shape[0]
+    un, vn, fn = nodes[0], nodes[1], nodes[2]
+    u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
+    out0, out1 = nodes[7], nodes[8]
+    for k in range(n):
+        un[k] = u[index[k]]
+        vn[k] = v[index[k]]
+        fn[k] = f[index[k]]
+    _stage(un, vn, fn, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u1, v1, out0, work)
+    _stage(u1, v1, fn, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u2, v2, out1, work)
+    rows = stats.shape[0] - 1
+    for r in range(rows):
+        stats[r, OUTFLOW_MAX] = 0.0
+        stats[r, DU_MIN] = np.inf
+        stats[r, DU_MAX] = -np.inf
+        stats[r, DU_SUM] = 0.0
+        stats[r, V_MIN] = np.inf
+        stats[r, NOT_FINITE] = 0.0
+        stats[r, DU_VOLUME] = 0.0
+        stats[r, V_MAX] = -np.inf
+    for i in range(u.shape[0]):
+        u_out[i] = u[i]
+        v_out[i] = v[i]
+    for k in range(n):
+        i = index[k]
+        r = i // nx
+        du = 0.5 * (un[k] + u2[k]) - un[k]
+        v_new = 0.5 * (vn[k] + v2[k])
+        u_new = u[i] + du
+        u_out[i] = u_new
+        v_out[i] = v_new
+        stats[r, OUTFLOW_MAX] = max(stats[r, OUTFLOW_MAX], max(out0[k], out1[k]))
+        stats[r, DU_MIN] = min(stats[r, DU_MIN], du)
+        stats[r, DU_MAX] = max(stats[r, DU_MAX], du)
+        stats[r, DU_SUM] += du
+        stats[r, V_MIN] = min(stats[r, V_MIN], v_new)
+        if not (math.isfinite(v_new) and math.isfinite(u_new)):
+            stats[r, NOT_FINITE] = 1.0
+        stats[r, DU_VOLUME] += du * volume[k]
+        stats[r, V_MAX] = max(stats[r, V_MAX], v_new)
+    total = stats[rows]
+    for c in (OUTFLOW_MAX, DU_MAX, NOT_FINITE, V_MAX):
+        total[c] = stats[0, c]
+        for r in range(1, rows):
+            total[c] = max(total[c], stats[r, c])
+    for c in (DU_MIN, V_MIN):
+        total[c] = stats[0, c]
+        for r in range(1, rows):
+            total[c] = min(total[c], stats[r, c])
+    for c in (DU_SUM, DU_VOLUME):
+        total[c] = 0.0
+        for r in range(rows):
+            total[c] += stats[r, c]
+
+
+class SecondKernel:
+    """The compiled second-order step on one masked grid: raw arrays built once, called per step.
+
+    Calling it takes the arguments of :func:`.scheme.step_numpy` (the grid, spacing and
+    extents it was built for; the transport and slope flags are not read).
+
+    Parameters
+    ----------
+    mask : ndarray of bool or uint8, shape (Ny, Nx)
+    inv_ext_x, inv_ext_y : ndarray
+        1 / extents of the control volumes along x and y.
+    spacing : (float, float)
+    """
+
+    def __init__(self, mask, inv_ext_x, inv_ext_y, spacing):
+        m = np.asarray(mask, dtype=bool)
+        self.shape = m.shape
+        index, directions = open_faces(m, inv_ext_x, inv_ext_y, spacing)
+        n = len(index)
+        length = box_length(m, inv_ext_x, inv_ext_y)
+        dims = len(directions)
+        self.index = index.astype(np.int64)
+        self.prev = np.empty((dims, n), dtype=np.int64)
+        self.next = np.empty((dims, n), dtype=np.int64)
+        self.inv = np.empty((dims, n))
+        self.hs = np.array([d.h for d in directions], dtype=float)
+        self.smooth = SMOOTH_V * self.hs / length
+        fa, fb, fal, fbr, foff = [], [], [], [], [0]
+        nodes = np.arange(n)
+        for q, d in enumerate(directions):
+            left = np.full(n, -1)
+            right = np.full(n, -1)
+            left[d.b], right[d.a] = d.a, d.b
+            on_wall = d.inv * d.h > 1.0 / WALL_HALF
+            # Beyond a wall node the mirror is its other neighbour; beyond a wall face, the node itself.
+            self.prev[q] = np.where(left >= 0, left, np.where(on_wall, right, nodes))
+            self.next[q] = np.where(right >= 0, right, np.where(on_wall, left, nodes))
+            self.prev[q] = np.where(self.prev[q] >= 0, self.prev[q], nodes)
+            self.next[q] = np.where(self.next[q] >= 0, self.next[q], nodes)
+            self.inv[q] = d.inv
+            fa.append(d.a)
+            fb.append(d.b)
+            fal.append(left[d.a])
+            fbr.append(right[d.b])
+            foff.append(foff[-1] + len(d.a))
+        cat = [np.concatenate(x).astype(np.int64) if x else np.zeros(0, np.int64) for x in (fa, fb, fal, fbr)]
+        self.fa, self.fb, self.fal, self.fbr = cat
+        self.foff = np.array(foff, dtype=np.int64)
+        ext_x = 1.0 / np.asarray(inv_ext_x, dtype=float)
+        ext_y = 1.0 / np.asarray(inv_ext_y, dtype=float)
+        self.volume = np.broadcast_to(ext_y[:, None] * ext_x[None, :], m.shape).reshape(-1)[index].copy()
+        self.nodes = np.empty((9, n))
+        self.work = np.empty((5, n))
+
+    def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+        alpha, beta, gamma, dt = (float(params[k]) for k in (2, 3, 4, 5))
+        flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (u, v, f)]
+        if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
+            raise ValueError("u_out and v_out must be C-contiguous grid arrays")
+        uo, vo = u_out.reshape(-1), v_out.reshape(-1)
+        _step(
+            flat[0], flat[1], flat[2], self.index, self.shape[1], self.volume, self.prev, self.next, self.inv,
+            self.hs, self.smooth, self.fa, self.fb, self.fal, self.fbr, self.foff, alpha, beta, gamma, dt,
+            uo, vo, stats, self.nodes, self.work,
+        )  # fmt: skip
+
+
+def second_step(mask, inv_ext_x, inv_ext_y, spacing):
+    """The compiled second-order step of a masked grid (:class:`SecondKernel`)."""
+    return SecondKernel(mask, inv_ext_x, inv_ext_y, spacing)
+
