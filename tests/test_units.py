@@ -154,7 +154,7 @@ def test_a_dimensionless_case_is_unchanged():
         ({"source": [{"kind": "ball", "center": ["0 m", "0 m"], "radius": "1 m"}]},
          "source[0].intensity: missing (or give feed, with [material] bulk_density)"),
         ({"source": [{"kind": "point", "at": ["0 m", "0 m"], "feed": "fifty tonnes"}]},
-         "source[0].feed: is not a quantity with units (got 'fifty tonnes')"),
+         "source[0].feed: must be a positive number (got 'fifty tonnes')"),
         ({"grid": {"h": "0.1 kg"}}, "grid.h: must be a length (got '0.1 kg')"),
         ({"grid": {"h": "0.1"}}, "grid.h: must be a positive number (got '0.1')"),
     ],

@@ -186,7 +186,8 @@ def si(value, key, kind=None, dim=2):
     Raises
     ------
     CaseError
-        A string that is no quantity, or one of another kind; an angle given without a unit.
+        A quantity of another kind; an angle given without a unit. (A string that is no
+        quantity is returned as it is, for the number checks to refuse.)
     """
     kind = kind or _kind_of(key)
     if kind == "angle" and isinstance(value, Real) and not isinstance(value, bool):
@@ -197,7 +198,7 @@ def si(value, key, kind=None, dim=2):
     try:
         quantity = ureg.Quantity(value)
     except Exception:  # pint raises several kinds of errors for text it cannot read
-        raise CaseError(key, f"is not a quantity with units (got {value!r})") from None
+        return value  # not a quantity ("one"): refused as a number by schema.number
     if not isinstance(quantity, ureg.Quantity):
         quantity = ureg.Quantity(quantity)
     if quantity.unitless and kind != "angle":
