@@ -1,7 +1,9 @@
 """An animation (GIF) of a heap growing in a cylindrical silo from an off-centre inlet.
 
 The unit disk on a masked grid (h = 0.02), f = 1 on B((0.35, 0), 0.12), 40 frames up
-to t = 20. Expected run time: 6 s.
+to t = 20. Expected run time: 48 s.
+(Measured once: the whole script, Python's start-up included, on a shared 2-core machine
+busy with other work.)
 """
 
 from siloheap.interfaces import paper

@@ -2,7 +2,9 @@
 
 f = 1 on [0.45, 0.55]; f = 1 on [0.9, 1]; f = 1 on [0.25, 0.35] and 0.5 on
 [0.65, 0.75]: the explicit upwind evolution from the empty silo, at t = 1, 2, 4, 8,
-16. Expected run time: 3 s.
+16. Expected run time: 15 s.
+(Measured once: the whole script, Python's start-up included, on a shared 2-core machine
+busy with other work.)
 """
 
 from siloheap.interfaces import paper

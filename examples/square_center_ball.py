@@ -2,7 +2,9 @@
 
 f = 1 on the ball of radius 0.1 at (0.5, 0.5); the finite elements on the Courant
 triangulation of the same 101 × 101 nodes as the finite differences.
-Expected run time: 3 s.
+Expected run time: 25 s.
+(Measured once: the whole script, Python's start-up included, on a shared 2-core machine
+busy with other work.)
 """
 
 from siloheap.interfaces import paper

@@ -2,7 +2,9 @@
 
 The evolution linearised at its discrete similarity state, in the frame that rises with
 it; shift-invert Arnoldi for the rightmost eigenvalues (docs/stability.md).
-Expected run time: 25 s (quick: 5 s).
+Expected run time: 62 s.
+(Measured once: the whole script, Python's start-up included, on a shared 2-core machine
+busy with other work.)
 """
 
 from siloheap.interfaces import figure_stability, paper

@@ -3,7 +3,9 @@
 Annulus R = 1, inner radius 0.3, f = 2 on B((0.6, 0.2), 0.15), α = β = γ = 1: the true U
 and V (the minimiser of the convex functional, docs/true-similarity.md) beside the paper's,
 and their difference, with the exchange residual of each.
-Expected run time: 10 s (quick: 2 s).
+Expected run time: 15 s.
+(Measured once: the whole script, Python's start-up included, on a shared 2-core machine
+busy with other work.)
 """
 
 from siloheap.interfaces import figure_true, paper
