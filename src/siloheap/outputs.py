@@ -35,6 +35,7 @@ __all__ = [
     "FillResult",
     "SweepSummary",
     "FitSummary",
+    "PlaceSummary",
     "OUTPUTS",
 ]
 
@@ -255,6 +256,19 @@ class FillResult(Output):
     steps: int | None = optional()
 
 
+@dataclass
+class PlaceSummary(Output):
+    """``siloheap place CASE --inlets N --json``: the best inlet layout found."""
+
+    centers: list
+    objective: str
+    value: float
+    effective_capacity: float
+    height_range: float
+    evaluations: int
+    starts: int
+
+
 #: Every output documented in docs/outputs.md, by its heading there.
 OUTPUTS = {
     "similarity --json": SimilaritySummary,
@@ -267,5 +281,6 @@ OUTPUTS = {
     "fill --json": FillResult,
     "sweep --json": SweepSummary,
     "fit --json": FitSummary,
+    "place --json": PlaceSummary,
 }
 

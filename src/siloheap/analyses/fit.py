@@ -348,7 +348,7 @@ class _Mapper:
         *fixed, items = args
         if self.client is None:
             return [function(*fixed, item) for item in items]
-        shared = [self.client.scatter(value, broadcast=True) for value in fixed]
+        shared = [self.client.scatter(value, broadcast=True, hash=False) for value in fixed]
         futures = [self.client.submit(function, *shared, item, pure=False) for item in items]
         return self.client.gather(futures)
 

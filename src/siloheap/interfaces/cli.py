@@ -189,6 +189,13 @@ def build_parser():
     p.add_argument("--method", choices=("exact", "fe"), help="how U is computed (default exact where it exists)")
     _scheduler_options(p, "serial")
 
+    p = sub.add_parser("place", help="the inlet positions that maximise the capacity (or flatten the heap)")
+    p.add_argument("case", help="TOML case file: its first source term is the inlet copied --inlets times")
+    p.add_argument("--inlets", type=_positive_int, required=True, help="number of inlets")
+    p.add_argument("--objective", choices=("capacity", "height-range"), default="capacity", help="(default capacity)")
+    p.add_argument("--min-distance", type=_positive_float, help="from the wall (default: the inlet's reach)")
+    _scheduler_options(p, "local")
+
     p = sub.add_parser("paper", help="reproduce the paper's figures and table")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--quick", action="store_true", help="coarse grids: a fast check that every figure is made")
@@ -648,6 +655,15 @@ def cmd_fit(args):
     return EXIT_OK if result.success else EXIT_FAILED
 
 
+def cmd_place(args):
+    from ..analyses.place import place
+    from ..problem.case import load_case
+
+    case, options = load_case(args.case), {"scheduler": args.scheduler, "workers": args.workers}
+    result = place(case, args.inlets, args.objective, min_distance=args.min_distance, **options)
+    _print(result.summary(), args.json, f"{args.inlets} inlets placed in {args.case} ({args.objective})")
+
+
 def _load_result(path):
     """A saved result, or a one-line refusal naming the file."""
     import zipfile
@@ -675,6 +691,7 @@ COMMANDS = {
     "serve": cmd_serve,
     "sweep": cmd_sweep,
     "fit": cmd_fit,
+    "place": cmd_place,
 }
 
 
