@@ -401,7 +401,8 @@ def cmd_similarity(args):
 def cmd_evolve(args):
     from ..problem.case import load_case
     from ..evolution.loop import Evolution
-    from ..evolution.trackers import Checkpoint, ProgressBar
+    from ..evolution.trackers import Checkpoint
+    from .progress import EstimatingProgressBar
 
     if args.checkpoint_every is not None and args.checkpoint is None:
         raise CaseError("--checkpoint-every", "needs --checkpoint (the file to write)")
@@ -424,7 +425,7 @@ def cmd_evolve(args):
     )
     evolution = Evolution(case, options)
     state = evolution.resume(args.resume) if args.resume else None
-    trackers = [ProgressBar(args.progress)]
+    trackers = [EstimatingProgressBar(args.progress)]
     if args.checkpoint:
         every = DEFAULT_CHECKPOINT_EVERY if args.checkpoint_every is None else args.checkpoint_every
         trackers.append(Checkpoint(args.checkpoint, every))
