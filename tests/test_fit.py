@@ -148,3 +148,20 @@ def test_a_bad_scan_is_refused(tmp_path):
         read_scan(scan, 1)
     with pytest.raises(CaseError, match="outside the silo"):
         fit_heap(_interval_case(), np.array([[0.1], [0.5], [0.9], [1.5]]), np.zeros(4))
+
+
+@pytest.mark.slow
+def test_the_jacobian_on_a_local_cluster_gives_the_serial_fit():
+    """The difference Jacobian's solves evaluated on a LocalCluster: the same fit, bit for bit.
+
+    Slow: the cluster's start takes 15–35 s on a shared 2-core machine.
+    """
+    pytest.importorskip("distributed")
+    case = _interval_case()
+    x = np.linspace(0.0, 1.0, 41)[:, None]
+    U = heap_surface(case, ALPHA, ELL, x)
+    z = U + OFFSET + np.random.default_rng(4).normal(0.0, 5e-3 * U.max(), len(x))
+    serial = fit_heap(case, x, z)
+    local = fit_heap(case, x, z, scheduler="local", workers=2)
+    assert (local.alpha, local.rolling_length, local.offset) == (serial.alpha, serial.rolling_length, serial.offset)
+    assert local.alpha_interval == serial.alpha_interval and local.evaluations == serial.evaluations
