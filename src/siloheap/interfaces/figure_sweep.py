@@ -143,6 +143,8 @@ def figure_c_star_map(out, quick=False, scheduler=None):
     """
     import shutil
 
+    from matplotlib.ticker import NullFormatter
+
     from . import plotting
     from ..analyses.sweep import run_sweep
     from ..analyses.sweepfile import sweep_from_dict
@@ -179,6 +181,7 @@ def figure_c_star_map(out, quick=False, scheduler=None):
     ax.contour(c.mean(axis=0), alphas, sigma, levels=[0.0], colors="k")
     ax.plot(c_star, alphas, "ko", ms=4, label="c*(α): σ = 0")
     ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())  # the minor ticks' labels of a short decade collide
     ax.set_xlabel("c (mean intensity)")
     ax.set_ylabel("α")
     ax.legend(loc="upper left")

@@ -277,13 +277,14 @@ def animation_cylinder(out, quick=False):
 def _beyond():
     """The experiments beyond the paper: the true similarity solution, and its stability (of the
     scheme and of the continuum)."""
-    from . import figure_stability, figure_true
+    from . import figure_stability, figure_sweep, figure_true
 
     return (
         figure_true.figure_true_vs_paper,
         figure_stability.figure_sigma_of_c,
         figure_stability.figure_unstable_modes,
         figure_stability.figure_continuum_orders,
+        figure_sweep.figure_c_star_map,
     )
 
 
