@@ -412,3 +412,117 @@ def test_a_9_node_grid_converges_and_keeps_its_result(tmp_path, write_case):
     assert summary["converged"] and summary["nodes"] == 9
     assert summary["poured"] == pytest.approx(0.25 * summary["t"], rel=1e-12)
     assert abs(summary["mass_error"]) < 1e-12
+
+
+# --- finite elements on sources far from unit size: the scale invariance f → λf -------------
+
+
+@pytest.mark.parametrize("exponent", [-200, -40, 40, 300])
+def test_a_source_far_from_unit_size_solves_as_the_scaled_unit_source(exponent):
+    """Intensity 10^k on the interval: the true FE pair is (U, λV, λc) of the unit source, λ = 10^k.
+
+    Exact scale invariance (docs/stability.md §1): R(U, λV; λf) = λ R(U, V; f). The solver
+    divides f by a power of two, so U is the unit source's bit for bit where 10^k/2^j is 1
+    to round-off, and V/λ agrees to round-off.
+    """
+    unit = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=0.05)
+    far = unit.replace(source=[sh.Box([0.4], [0.6], 10.0**exponent)])
+    a, b = sh.similarity(unit, "fe"), sh.similarity(far, "fe")
+    assert b.meta["source_scale"] != 1.0
+    np.testing.assert_allclose(b.U, a.U, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.V / 10.0**exponent, a.V, rtol=1e-12)
+    assert b.c / 10.0**exponent == pytest.approx(a.c, rel=1e-13)
+
+
+def test_a_point_mass_of_1e300_solves():
+    """A point mass of 1e300 at the interval's middle: c = 1e300 (mass over length), finite U and V."""
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Point([0.5], 1e300)], h=0.1)
+    result = sh.similarity(case, "fe")
+    assert result.c == pytest.approx(1e300, rel=1e-13)
+    assert np.all(np.isfinite(result.U)) and np.all(np.isfinite(result.V))
+
+
+def test_an_unwritable_mean_intensity_is_refused():
+    """Intensity 5e-324 on a fifth of the interval: c = 1e-324 is no float at all — refused naming source."""
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 5e-324)], h=0.1)
+    _refused(lambda: sh.similarity(case, "fe"), "source")
+
+
+def test_an_inlet_below_h_over_100_is_refused_by_the_finite_elements():
+    """A ball of radius 1e-8 at h = 0.1 loads nothing on the mesh (a singular system): refused, a point suggested."""
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 1e-8, 1.0)], h=0.1)
+    message = _refused(lambda: sh.similarity(case, "fe"), "source[0].radius")
+    assert "point" in message
+
+
+# --- the command line: check is evolve's judge; JSON without NaN; guards -----------------------
+
+
+def test_check_describes_the_discretisation_evolve_takes(tmp_path):
+    """The cylinder at h = 0.025: check reports the mesh evolve runs on (its nodes and c), not only the grid.
+
+    Exact: c = mass rate / |Ω_h| = 0.09 π / |Ω_h| (f = 1 on B(0, 0.3)).
+    """
+    import json
+
+    case = "examples/cases/cylinder.toml"
+    out = _cli("check", case, "--json")
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["discretisation"] == "mesh"
+    assert summary["nodes"] == summary["fe_nodes"]
+    assert summary["c"] == pytest.approx(0.09 * np.pi / summary["discrete_area"], rel=1e-3)
+    assert summary["material"] == {"alpha": 1.0, "beta": 1.0, "gamma": 1.0}
+
+
+@pytest.mark.parametrize(
+    "silo, evolution, key",
+    [
+        ('shape = "interval"\nlength = 1.0', 'discretisation = "mesh"', "evolution.discretisation"),
+        ('shape = "disk"\nradius = 1.0', 'scheme = "node"', "evolution.discretisation"),
+    ],
+)
+def test_check_refuses_what_evolve_refuses(tmp_path, silo, evolution, key):
+    """[evolution] tables evolve cannot run: check says so too, with the same line and exit 2."""
+    case = tmp_path / "c.toml"
+    case.write_text(f'[silo]\n{silo}\n[[source]]\nkind = "uniform"\nintensity = 1.0\n[grid]\nh = 0.1\n'
+                    f"[evolution]\n{evolution}\n")  # fmt: skip
+    check, evolve = _cli("check", case), _cli("evolve", case)
+    assert check.returncode == evolve.returncode == 2
+    assert check.stderr == evolve.stderr and check.stderr.startswith(f"siloheap: error: {key}:")
+
+
+def test_json_output_never_holds_nan():
+    """A summary with NaN and inf: null in the JSON text (which parses strictly), one line naming them."""
+    import json
+
+    from siloheap.interfaces import cli
+
+    text = cli._json({"a": float("nan"), "b": [1.0, float("inf")], "c": 2.5})
+    assert json.loads(text, parse_constant=lambda name: pytest.fail(name)) == {"a": None, "b": [1.0, None], "c": 2.5}
+
+
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (["stability", "CASE", "--continuum", "--orders", "0:1000000000000"], "--orders"),
+        (["stability", "CASE", "--continuum", "--orders", "5,20000"], "--orders"),
+    ],
+)
+def test_size_guards_on_the_command_line(tmp_path, write_case, args, option):
+    """--orders 0:10^12 was a MemoryError traceback: exit 2, one line naming the option."""
+    case = write_case('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "uniform"\nintensity = 1.0\n'
+                      '[grid]\nh = 0.1\n')  # fmt: skip
+    out = _cli(*[str(case) if a == "CASE" else a for a in args])
+    assert out.returncode == 2 and option in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_numba_num_threads_0_is_bad_input(tmp_path, write_case):
+    """NUMBA_NUM_THREADS=0 was an internal error inside numba: exit 2, one line naming the variable."""
+    case = write_case('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "uniform"\nintensity = 1.0\n'
+                      '[grid]\nh = 0.1\n')  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "siloheap.interfaces.cli", "evolve", str(case)],
+        capture_output=True, text=True, timeout=120, env={**os.environ, "NUMBA_NUM_THREADS": "0"},
+    )  # fmt: skip
+    assert out.returncode == 2 and out.stderr.startswith("siloheap: error: NUMBA_NUM_THREADS:")

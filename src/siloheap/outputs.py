@@ -115,6 +115,14 @@ class CheckSummary(Output):
     grid: list
     active_nodes: int
     grid_area: float
+    discretisation: str | None = None
+    nodes: int | None = None
+    discrete_area: float | None = None
+    c: float | None = None
+    material: dict | None = None
+    scheme: str | None = None
+    slope: str | None = None
+    fe_nodes: int | None = None
 
 
 @dataclass

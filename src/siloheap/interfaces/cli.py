@@ -68,11 +68,21 @@ def _port(text):
     return value
 
 
+#: ``--orders``: at most this many angular orders, none above MAX_ORDER (each is a
+#: radial eigenproblem on the continuum's cells; a mode of order n varies over 1/n of
+#: the circle, below any mesh for n in the thousands).
+MAX_ORDERS, MAX_ORDER = 1000, 10_000
+
+
 def _orders(text):
     """Angular orders: "A:B" (A to B inclusive) or a comma-separated list of integers ≥ 0."""
     try:
         if ":" in text:
             first, last = (int(part) for part in text.split(":"))
+            if last - first + 1 > MAX_ORDERS or last > MAX_ORDER:
+                raise argparse.ArgumentTypeError(
+                    f"at most {MAX_ORDERS} orders, none above {MAX_ORDER} (got {text!r})"
+                )
             values = list(range(first, last + 1))
         else:
             values = [int(part) for part in text.split(",")]
@@ -80,6 +90,8 @@ def _orders(text):
         raise argparse.ArgumentTypeError(f"must be A:B or comma-separated integers (got {text!r})") from None
     if not values or min(values) < 0:
         raise argparse.ArgumentTypeError(f"must be non-negative integers, at least one (got {text!r})")
+    if len(values) > MAX_ORDERS or max(values) > MAX_ORDER:
+        raise argparse.ArgumentTypeError(f"at most {MAX_ORDERS} orders, none above {MAX_ORDER} (got {text!r})")
     return values
 
 
@@ -304,11 +316,35 @@ def _print(summary, as_json, title):
     if isinstance(summary, Output):
         summary = summary.to_dict()
     if as_json:
-        print(json.dumps(summary, indent=2, default=_json_default))
+        print(_json(summary))
         return
     print(title)
     for key, value in summary.items():
         print(f"  {key:<14} {value:.6g}" if isinstance(value, float) else f"  {key:<14} {value}")
+
+
+def _json(data):
+    """JSON text of a summary, never with NaN or Infinity (not JSON): null, and one line naming them on stderr."""
+    bad = []
+
+    def clean(value, key):
+        if isinstance(value, dict):
+            return {k: clean(v, f"{key}.{k}" if key else str(k)) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v, f"{key}[{i}]") for i, v in enumerate(value)]
+        if hasattr(value, "item") and getattr(value, "shape", None) == ():  # a numpy scalar
+            value = value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            bad.append(key)
+            return None
+        if isinstance(value, complex):
+            return clean([value.real, value.imag], key)
+        return value
+
+    text = json.dumps(clean(data, ""), indent=2, default=_json_default, allow_nan=False)
+    if bad:
+        _error(f"siloheap: warning: not finite, written as null: {', '.join(bad[:5])}" + (" ..." if len(bad) > 5 else ""))
+    return text
 
 
 def _json_default(value):
@@ -343,11 +379,25 @@ def _save_result(result, out):
 
 
 def cmd_check(args):
+    """Every validation a command would make on the case, and what will run on it.
+
+    The Cartesian grid (stability, compare), the discretisation ``evolve`` takes with
+    its [evolution] table (built: it refuses what it cannot do), the finite-element mesh
+    of ``similarity`` (its silo's features against h checked before the mesher).
+    """
+    from dataclasses import asdict
+
     from ..discretisations.grid import Grid
+    from ..discretisations.mesh import mesh_silo
+    from ..evolution.loop import make_stepper
     from ..problem.case import load_case
+    from ..problem.validate import check_inlets_on_mesh
 
     case = load_case(args.case)
     g = Grid(case.silo, case.h)
+    stepper = make_stepper(case, case.evolution)
+    mesh = mesh_silo(case.silo, case.h)
+    check_inlets_on_mesh(case.source, case.h)
     summary = CheckSummary(
         silo=case.silo.kind,
         dim=case.dim,
@@ -357,6 +407,14 @@ def cmd_check(args):
         grid=list(g.shape[::-1][: case.dim]),
         active_nodes=g.n_active,
         grid_area=g.area,
+        discretisation=stepper.name,
+        nodes=stepper.n_active,
+        discrete_area=stepper.area,
+        c=_finite(stepper.mass_rate(0.0) / stepper.area),
+        material={k: float(v) for k, v in asdict(case.material).items() if isinstance(v, (int, float))},
+        scheme=case.evolution.scheme,
+        slope=case.evolution.slope,
+        fe_nodes=mesh.n,
     )
     _print(summary, args.json, f"{args.case}: valid")
 
@@ -532,7 +590,7 @@ def cmd_stability(args):
         summary["c_star"] = table["c_star"]
         summary["rows"] = table["rows"]
     if args.json:
-        print(json.dumps(summary, indent=2, default=_json_default))
+        print(_json(summary))
         return EXIT_OK
     verdict = "unstable" if result.sigma > 0 else "stable"
     print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}): {verdict}")
@@ -553,7 +611,7 @@ def _continuum_stability(case, args):
 
     result = continuum_stability(case, orders=args.orders)
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2, default=_json_default))
+        print(_json(result.to_dict()))
         return EXIT_OK
     rows = result.rows
     orders = [row.order for row in rows]
@@ -584,7 +642,7 @@ def cmd_table1(args):
             raise CaseError("--h", f"every spacing must divide 1 (got {h})")
     table = table1(hs, tol=args.tol)
     if args.json:
-        print(json.dumps(table, indent=2, default=_json_default))
+        print(_json(table))
         return
     from .paper import table1_markdown
 
@@ -707,6 +765,12 @@ def _error(line):
         pass
 
 
+def _check_thread_variable(value):
+    """NUMBA_NUM_THREADS, where set, must be a positive integer (numba fails inside its first parallel call)."""
+    if value is not None and not (value.strip().isdigit() and int(value) > 0):
+        raise CaseError("NUMBA_NUM_THREADS", f"must be a positive integer where it is set (got {value!r})")
+
+
 def _tolerant_streams():
     """Text that the output encoding cannot spell (a non-ASCII path under PYTHONIOENCODING=ascii) is escaped."""
     for stream in (sys.stdout, sys.stderr):
@@ -737,6 +801,7 @@ def main(argv=None):
         return exc.code
     try:
         debug = environment.flag(environment.DEBUG)
+        _check_thread_variable(os.environ.get("NUMBA_NUM_THREADS"))
         if getattr(args, "no_memory_check", False):
             os.environ[environment.NO_MEMORY_CHECK] = "1"
         return COMMANDS[args.command](args) or EXIT_OK

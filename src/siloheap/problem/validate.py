@@ -50,6 +50,7 @@ __all__ = [
     "check_vertex_count",
     "polygon_features",
     "check_path_inside",
+    "check_inlets_on_mesh",
 ]
 
 #: Lengths (sizes, radii, coordinates' spans) at least this: a square of it is a normal
@@ -87,7 +88,8 @@ def check_scale(silo):
     for key, value in lengths:
         if not MIN_LENGTH <= value <= MAX_LENGTH:
             raise CaseError(
-                key, f"{value:.3g} is outside the lengths computed on, {MIN_LENGTH:g} to {MAX_LENGTH:g} (rescale the case)"
+                key,
+                f"{value:.3g} is outside the lengths computed on, {MIN_LENGTH:g} to {MAX_LENGTH:g} (rescale the case)",
             )
     lower, upper = silo.bounds()
     size = max(value for _, value in lengths)
@@ -200,3 +202,37 @@ def check_path_inside(silo, centres, radius, key):
             c = (1 - s) * a + s * b
             if not silo.contains_ball(c, radius + widen):
                 raise CaseError(key, f"the ball leaves the silo near the centre {c.round(6).tolist()}")
+
+
+def check_inlets_on_mesh(source, h):
+    """Refuse a ball or a box smaller than MESH_FEATURE_RATIO · h for the finite elements.
+
+    Their load integrates each inlet over the elements it cuts, subdivided a few times
+    (docs/method.md §4); an inlet far smaller than an element falls between the
+    subdivision's points and loads nothing (a ball of radius 1e-8 at h = 0.1: a zero
+    load, a singular system). Such an inlet is a point mass at the mesh's scale.
+
+    Parameters
+    ----------
+    source : siloheap.problem.sources.Source
+    h : float
+
+    Raises
+    ------
+    CaseError
+        Naming the term's radius (or its box), with the point source to use instead.
+    """
+    floor = MESH_FEATURE_RATIO * h
+    for k, term in enumerate(source):
+        if term.kind == "ball":
+            size, key = float(term.radius), f"source[{k}].radius"
+        elif term.kind == "box":
+            size, key = float(np.min(np.asarray(term.upper) - np.asarray(term.lower))), f"source[{k}].upper"
+        else:
+            continue
+        if size < floor:
+            raise CaseError(
+                key,
+                f"the inlet's size {size:.3g} is below h/{1 / MESH_FEATURE_RATIO:g} = {floor:.3g}: the finite elements "
+                'cannot integrate it; at this h it is a point source (kind = "point", its mass)',
+            )

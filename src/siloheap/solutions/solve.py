@@ -39,12 +39,16 @@ def similarity(case, method="fe", **options):
         from .exact import exact_similarity
 
         return exact_similarity(case)
+    from ..problem.validate import check_inlets_on_mesh
+    from .scaling import scaled_similarity  # sources far from unit size: f/λ solved, (U, λV, λc) returned
+
+    check_inlets_on_mesh(case.source, case.h)
     if method == "fe":
         from .true import solve_true_similarity
 
-        return solve_true_similarity(case, **options)
+        return scaled_similarity(case, lambda scaled: solve_true_similarity(scaled, **options))
     if method == "paper":
         from .paper import solve_similarity
 
-        return solve_similarity(case, **options)
+        return scaled_similarity(case, lambda scaled: solve_similarity(scaled, **options))
     raise CaseError("method", f"must be one of {', '.join(METHODS)} (got {method!r})")
