@@ -32,7 +32,7 @@ __all__ = [
     "DIGITS",
     "page_case",
     "page_height",
-    "page_numbers",
+    "page_heap",
     "read_tables",
     "solve_page",
     "make_server",
@@ -140,10 +140,10 @@ def page_height(text):
 
 def _fill():
     try:
-        from ..analyses.fill import fill
+        from ..analyses.fill import fill_with_heap
     except ImportError:
         return None
-    return fill
+    return fill_with_heap
 
 
 #: The fill numbers the page shows, in order, with their labels.
@@ -162,8 +162,13 @@ def _shown(value):
     return None if value is None else f"{value:.{DIGITS}g}"
 
 
-def page_numbers(case, height, result):
-    """The rows of numbers the page shows: ``siloheap fill``'s where it exists, else the similarity's.
+def page_heap(case, height):
+    """The heap when it first touches the top, and the rows of numbers the page shows.
+
+    With ``siloheap fill`` (:func:`siloheap.analyses.fill.fill_with_heap`): its heap (the
+    similarity shape raised to the top; one solve for the drawing and the numbers) and
+    its numbers; without it, the finite-element similarity solution raised by H − max U
+    and the similarity's own numbers.
 
     Parameters
     ----------
@@ -171,11 +176,11 @@ def page_numbers(case, height, result):
         The page's case (:func:`page_case`).
     height : float or str
         As :func:`page_height` gives it.
-    result : SimilarityResult
-        The finite-element similarity solution drawn on the page.
 
     Returns
     -------
+    heap : SimilarityResult
+        Its ``U`` the height of the heap's surface.
     rows : list of dict
         ``key``, ``label``, ``value`` (float or None), ``text`` (DIGITS significant
         digits, as shown), ``unit``.
@@ -184,9 +189,9 @@ def page_numbers(case, height, result):
     top : float
         The height of the top, in the case's length unit.
     """
-    fill = _fill()
-    if fill is not None:
-        filled = fill(case, height)
+    fill_with_heap = _fill()
+    if fill_with_heap is not None:
+        filled, heap = fill_with_heap(case, height)
         units = filled.units or {}
         rows = []
         for key, label in FILL_ROWS:
@@ -194,9 +199,15 @@ def page_numbers(case, height, result):
             value = None if value is None else float(value)
             rows.append({"key": key, "label": label, "value": value, "text": _shown(value), "unit": units.get(key, "")})
         where = ", ".join(f"{x:.{DIGITS}g}" for x in filled.touch_point)
-        return rows, f"siloheap fill ({filled.method}): the heap first touches the top at ({where})", filled.height
+        note = f"siloheap fill ({filled.method}): the heap first touches the top at ({where})"
+        return heap, rows, note, filled.height
+    from dataclasses import replace
+
+    from ..solutions.solve import similarity
+
     if isinstance(height, str):
         raise CaseError("height", f"must be a number (got {height!r})")
+    result = similarity(case, "fe")
     U_max = float(result.U.max())
     wall = height - U_max + float(_wall_values(result).min())
     rows = [
@@ -207,7 +218,8 @@ def page_numbers(case, height, result):
     for row in rows:
         row["value"] = float(row["value"])
         row["text"], row["unit"] = _shown(row["value"]), ""
-    return rows, "similarity numbers (siloheap fill is not in this installation)", height
+    heap = replace(result, U=result.U + (height - U_max))
+    return heap, rows, "similarity numbers (siloheap fill is not in this installation)", height
 
 
 def _boundary_edges(cells):
@@ -269,20 +281,17 @@ def solve_page(tables, height):
     Returns
     -------
     dict
-        JSON-ready: ``ok`` True with ``surface`` (x, y, z, i, j, k: the similarity shape
-        U raised by height − max U, the heap when its top first reaches the silo's),
+        JSON-ready: ``ok`` True with ``surface`` (x, y, z, i, j, k: the heap when its top
+        first reaches the silo's, :func:`page_heap`),
         ``section``, ``outline``, ``inlets``, ``numbers``, ``note``, ``h``, ``nodes``; or
         ``ok`` False and ``error``, the CLI's line.
     """
-    from ..solutions.solve import similarity
-
     try:
         case = page_case(tables)
-        result = similarity(case, "fe")
-        rows, note, top = page_numbers(case, page_height(height), result)
+        result, rows, note, top = page_heap(case, page_height(height))
     except CaseError as exc:
         return {"ok": False, "error": f"siloheap: error: {exc}"}
-    z = result.U + (top - float(result.U.max()))
+    z = result.U
     cells = np.asarray(result.cells)
     outline_x, outline_y = _polyline(result.points, _boundary_edges(cells))
     return {
