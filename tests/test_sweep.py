@@ -7,11 +7,13 @@ and the three ways of running one (serial, a LocalCluster, an external cluster s
 the ``dask scheduler`` / ``dask worker`` commands on 127.0.0.1) against each other.
 """
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -145,12 +147,9 @@ def _stop(process):
             process.wait(timeout=10)
 
 
-def test_an_external_cluster_gives_the_serial_store(serial_store, tmp_path):
-    """``dask scheduler`` and ``dask worker`` started on 127.0.0.1: the 50 points give the serial store.
-
-    The cluster is two processes bounded in time and killed at the end; nothing leaves
-    the loopback interface.
-    """
+@contextlib.contextmanager
+def _external_cluster(tmp_path, workers=2):
+    """``dask scheduler`` and ``dask worker`` on 127.0.0.1, bounded in time, killed on the way out; yields the address."""
     dask = _dask_command()
     address_file = tmp_path / "scheduler.json"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
@@ -168,21 +167,69 @@ def test_an_external_cluster_gives_the_serial_store(serial_store, tmp_path):
         address = json.loads(address_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         worker = subprocess.Popen(
-            [dask, "worker", address, "--nthreads", "1", "--nworkers", "2", "--host", "127.0.0.1",
+            [dask, "worker", address, "--nthreads", "1", "--nworkers", str(workers), "--host", "127.0.0.1",
              "--no-dashboard"], **quiet,
         )  # fmt: skip
         from distributed import Client
 
         with Client(address, timeout=CLUSTER_START) as client:
-            client.wait_for_workers(2, timeout=CLUSTER_START)
-        store = tmp_path / "external.zarr"
-        summary = run_sweep(_fifty_points(), store, scheduler=address)
-        assert summary.scheduler == address and summary.workers == 2
-        assert xr.open_zarr(store).load().identical(serial_store)
+            client.wait_for_workers(workers, timeout=CLUSTER_START)
+        yield address
     finally:
         for process in (worker, scheduler):
             if process is not None:
                 _stop(process)
+
+
+def test_an_external_cluster_gives_the_serial_store(serial_store, tmp_path):
+    """``dask scheduler`` and ``dask worker`` started on 127.0.0.1: the 50 points give the serial store.
+
+    The cluster is two processes bounded in time and killed at the end; nothing leaves
+    the loopback interface.
+    """
+    with _external_cluster(tmp_path) as address:
+        store = tmp_path / "external.zarr"
+        summary = run_sweep(_fifty_points(), store, scheduler=address)
+        assert summary.scheduler == address and summary.workers == 2
+        assert xr.open_zarr(store).load().identical(serial_store)
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_worker_loses_no_point(tmp_path):
+    """A worker killed (SIGKILL) in mid-sweep: its nanny starts another, Dask runs its point again,
+    and the store equals the serial one (the square's 16 FE solutions of the resume test).
+
+    Slow: 20–36 s on a shared 2-core machine (a serial run, a cluster's start, the sweep).
+    """
+    from distributed import Client
+
+    sweep = load_sweep(_slow_sweep(tmp_path))
+    reference = tmp_path / "serial.zarr"
+    run_sweep(sweep, reference, scheduler="serial")
+    with _external_cluster(tmp_path) as address:
+        with Client(address, timeout=CLUSTER_START) as client:
+            victim = sorted(client.run(os.getpid).values())[0]
+        store = tmp_path / "cluster.zarr"
+
+        done_at_kill = []
+
+        def kill_when_running():
+            deadline = time.monotonic() + CLUSTER_START
+            while time.monotonic() < deadline:
+                status = _statuses(store)
+                if status is not None and np.count_nonzero(status != STATUS_PENDING) >= 2:
+                    os.kill(victim, signal.SIGKILL)
+                    done_at_kill.append(int(np.count_nonzero(status != STATUS_PENDING)))
+                    return
+                time.sleep(0.01)
+
+        killer = threading.Thread(target=kill_when_running)
+        killer.start()
+        summary = run_sweep(sweep, store, scheduler=address)
+        killer.join()
+    assert done_at_kill and done_at_kill[0] < 16  # killed in mid-sweep
+    assert summary.failed == 0
+    assert xr.open_zarr(store).load().identical(xr.open_zarr(reference).load())
 
 
 def test_the_smallest_sweep_file_works_as_written(tmp_path):
