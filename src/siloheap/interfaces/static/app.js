@@ -139,7 +139,7 @@ function draw(answer) {
       name: "top", line: { color: "#444", dash: "dash" } },
   ], {
     title: { text: `section at y = ${answer.section.y.toPrecision(3)}` }, margin: { l: 50, r: 10, t: 40, b: 40 },
-    xaxis: { title: { text: "x" } }, yaxis: { title: { text: "u" }, rangemode: "tozero" }, showlegend: false,
+    xaxis: { title: { text: "x" } }, yaxis: { title: { text: "u" } }, showlegend: false,
   }, { displayModeBar: false });
 }
 
