@@ -70,11 +70,12 @@ def test_the_paper_method_records_its_own_name(tmp_path):
     [(sh.Interval(1.0), "grid"), (sh.Disk(1.0), "mesh")],
 )
 def test_evolution_meta_names_its_discretisation(silo, discretisation):
-    """The evolution's meta has exactly the keys of EvolutionMeta, and says where it ran."""
+    """The evolution's meta has the keys of EvolutionMeta (its optional ones where they have a value), and says where it ran."""
     center = [0.5] if silo.dim == 1 else [0.0, 0.0]
     case = sh.Case(silo=silo, source=[sh.Ball(center, 0.2, 1.0)], h=0.1)
     run = sh.evolve(case, case.evolution.replace(max_steps=20))
-    assert set(run.meta) == set(outputs.EvolutionMeta.keys())
+    written = outputs.EvolutionMeta(**{key: run.meta.get(key) for key in outputs.EvolutionMeta.keys()}).to_dict()
+    assert set(run.meta) == set(written)
     assert run.meta["method"] == "fd" and run.meta["discretisation"] == discretisation
 
 

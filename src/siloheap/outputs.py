@@ -32,6 +32,8 @@ __all__ = [
     "Table1Row",
     "Residuals",
     "EvolutionMeta",
+    "SteadySummary",
+    "SteadyOrders",
     "FillResult",
     "SweepSummary",
     "FitSummary",
@@ -200,6 +202,7 @@ class EvolutionMeta(Output):
     case: dict
     options: dict
     area: float
+    steady: dict | None = optional()
 
 
 @dataclass
@@ -277,6 +280,37 @@ class PlaceSummary(Output):
     starts: int
 
 
+@dataclass
+class SteadySummary(Output):
+    """``siloheap steady CASE --json``: the steady state of a silo with open edges (docs/open-edges.md)."""
+
+    method: str
+    converged: bool
+    verdict: str
+    poured: float
+    stored: float
+    outflow: float
+    outflow_parts: dict
+    max_height: float
+    mass_error: float
+    t: float | None
+    steps: int | None
+    u_rate: float | None = optional()
+    imbalance: float | None = optional()
+    formula: str | None = optional()
+    out: str | None = optional()
+    plot: str | None = optional()
+
+
+@dataclass
+class SteadyOrders(Output):
+    """``siloheap compare CASE --json`` on a silo with open edges: the evolution against the exact steady state."""
+
+    h: list
+    errors: list
+    orders: dict
+
+
 #: Every output documented in docs/outputs.md, by its heading there.
 OUTPUTS = {
     "similarity --json": SimilaritySummary,
@@ -286,6 +320,8 @@ OUTPUTS = {
     "table1 --json rows": Table1Row,
     "similarity meta residuals": Residuals,
     "evolution meta": EvolutionMeta,
+    "steady --json": SteadySummary,
+    "compare --json, open edges": SteadyOrders,
     "fill --json": FillResult,
     "sweep --json": SweepSummary,
     "fit --json": FitSummary,

@@ -45,6 +45,7 @@ from .control import ACCEPTED, FAILED, TimeStepController, rate_for_step, settle
 from ..problem.options import SAFETY, EvolutionOptions
 from .state import State
 from .grid.stepper import GridStepper
+from ..problem.openings import is_open
 from .mesh.stepper import MeshStepper
 from .stats import step_measures
 from .trackers import Horizon, OscillationWatch, SimilarityStop, Snapshots, StabilityCheck, Steps, Tracker
@@ -68,7 +69,10 @@ def make_stepper(case, options):
     of :data:`STEPPERS` that suits the case (:meth:`~siloheap.evolution.stepper.Stepper.suits`):
     the Cartesian grid where the silo's walls lie on grid lines (interval, rectangle,
     L-shape), finite volumes on the silo's triangulation elsewhere — a curved wall is
-    then a wall, not a staircase. Each stepper refuses what it cannot do.
+    then a wall, not a staircase. On a silo with open parts each takes its outlets
+    (:class:`~siloheap.evolution.grid.outlets.OpenGridStepper`,
+    :class:`~siloheap.evolution.mesh.outlets.OpenMeshStepper`). Each stepper refuses what
+    it cannot do.
     """
     kind = options.discretisation
     if kind == "auto":
@@ -77,6 +81,11 @@ def make_stepper(case, options):
         chosen = next((cls for cls in STEPPERS if cls.name == kind), None)
     if chosen is None:
         raise CaseError("evolution.discretisation", f"no discretisation {kind!r} for this silo")
+    if is_open(case.silo):
+        from .grid.outlets import OpenGridStepper
+        from .mesh.outlets import OpenMeshStepper
+
+        chosen = {GridStepper: OpenGridStepper, MeshStepper: OpenMeshStepper}.get(chosen, chosen)
     return chosen(case, options)
 
 
@@ -95,7 +104,7 @@ class Evolution:
         self.options = case.evolution if options is None else options
         self.material = case.material
         self.stepper = make_stepper(case, self.options)
-        self.watch = self.check = None
+        self.watch = self.check = self.steady = None
         self.previous = None
 
     def initial_state(self):
@@ -116,8 +125,13 @@ class Evolution:
         t) has no similarity state: its runs end at their limits.
         """
         since = self.stepper.constant_after
-        if not math.isfinite(since):
+        if not math.isfinite(since) and self.stepper.outlets is None:
             return []
+        if self.stepper.outlets is not None:  # open edges: the steady state (docs/open-edges.md §3)
+            from .steady import SteadyStop
+
+            self.steady = SteadyStop(self.options.tol)
+            return [self.steady]
         self.watch, self.check = OscillationWatch(), StabilityCheck()
         rules = [SimilarityStop(self.options.tol), self.check, self.watch]
         return rules if since <= 0 else [_ArmedFrom(rule, since) for rule in rules]
@@ -346,6 +360,7 @@ class Evolution:
                 case=self.case.to_dict(),
                 options=self.options.to_dict(),
                 area=stepper.area,
+                steady=None if self.steady is None else self.steady.summary,
             ).to_dict(),
             **snaps,
         )

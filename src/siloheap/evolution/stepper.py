@@ -70,6 +70,8 @@ class Stepper(ABC):
     name: str
     #: The most steps :meth:`block` takes in one call; 1: the stepper has no blocks.
     block_steps: int = 1
+    #: The open faces of a silo with open edges and their outflow (None: every face a wall).
+    outlets = None
     #: The thread policy of the compiled kernels; None with the numpy twins.
     policy = None
 

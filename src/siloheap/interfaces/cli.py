@@ -29,6 +29,7 @@ DEFAULT_CHECKPOINT_EVERY = 60.0
 OUT_SUFFIXES = {
     "similarity": (".npz", ".vtu", ".csv", ".stl"),
     "evolve": (".npz", ".vtu", ".pvd", ".csv", ".stl"),
+    "steady": (".npz",),
 }
 PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
@@ -207,6 +208,14 @@ def build_parser():
     p.add_argument("--objective", choices=("capacity", "height-range"), default="capacity", help="(default capacity)")
     p.add_argument("--min-distance", type=_positive_float, help="from the wall (default: the inlet's reach)")
     _scheduler_options(p, "local")
+
+    p = sub.add_parser("steady", help="the steady state of a silo with open edges (a stockpile, a bay, a bunker)")
+    p.add_argument("case", help="TOML case file with a [boundary] table that opens some part")
+    p.add_argument(
+        "--method", choices=("exact", "evolve"),
+        help="the distance-function state of a uniform rain, or the evolution (default: exact where it applies)",
+    )  # fmt: skip
+    _outputs(p, "steady")
 
     p = sub.add_parser("paper", help="reproduce the paper's figures and table")
     p.add_argument("--out", required=True, help="output directory")
@@ -535,8 +544,37 @@ def cmd_compare(args):
     from ..analyses.compare import compare
 
     case = load_case(args.case)
+    from ..problem.openings import is_open
+
+    if is_open(case.silo):  # the evolution against the exact steady state (docs/open-edges.md §5)
+        from ..analyses.steady import exact_applies, steady_orders
+
+        if not exact_applies(case):
+            raise CaseError("source", "compare on an open silo needs a uniform rain (the exact steady state)")
+        summary = steady_orders(case, [case.h, case.h / 2, case.h / 4])
+        _print(summary, args.json, f"steady state of {args.case}: evolution against exact")
+        return
     summary = compare(case)
     _print(summary, args.json, f"comparison for {args.case}")
+
+
+def cmd_steady(args):
+    from ..analyses.steady import steady
+    from ..problem.case import load_case
+
+    _check_outputs(args, OUT_SUFFIXES["steady"])
+    case = load_case(args.case)
+    summary, result = steady(case, args.method)
+    if args.out:
+        result.save(args.out)
+        summary.out = args.out
+    if args.plot:
+        from .figure_open import plot_steady
+
+        plot_steady(result, args.plot, case)
+        summary.plot = args.plot
+    _print(summary, args.json, f"steady state of {args.case} ({summary.method})")
+    return EXIT_OK if summary.converged else EXIT_UNSTABLE
 
 
 def cmd_fill(args):
@@ -750,6 +788,7 @@ COMMANDS = {
     "serve": cmd_serve,
     "sweep": cmd_sweep,
     "fit": cmd_fit,
+    "steady": cmd_steady,
     "place": cmd_place,
 }
 

@@ -277,7 +277,7 @@ def animation_cylinder(out, quick=False):
 def _beyond():
     """The experiments beyond the paper: the true similarity solution, and its stability (of the
     scheme and of the continuum)."""
-    from . import figure_stability, figure_sweep, figure_true
+    from . import figure_open, figure_stability, figure_sweep, figure_true
 
     return (
         figure_true.figure_true_vs_paper,
@@ -285,6 +285,7 @@ def _beyond():
         figure_stability.figure_unstable_modes,
         figure_stability.figure_continuum_orders,
         figure_sweep.figure_c_star_map,
+        *figure_open.OPEN_FIGURES,
     )
 
 

@@ -169,7 +169,7 @@ def inlets(result):
     """Positions (k, d) of the source terms of a result's case that have one (points, balls)."""
     spots = [term.get("at", term.get("center")) for term in _case(result).get("source", [])]
     spots = [spot for spot in spots if spot is not None]
-    return np.array(spots, dtype=float).reshape(len(spots), -1)
+    return np.array(spots, dtype=float).reshape(len(spots), -1) if spots else np.zeros((0, 2))  # a uniform rain has none
 
 
 def _mark_silo(ax, result):

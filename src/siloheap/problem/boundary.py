@@ -8,12 +8,15 @@ Every discretisation labels the faces of its control volumes that lie on the
 boundary with the part they lie on (:mod:`siloheap.discretisations.boundary`), and the
 evolution's steppers read the kinds from there.
 
-Today every part is a ``"wall"`` (no flux: ∂u/∂n = 0 for the transport); the labels are
-the names a case file uses for the parts (docs/case-files.md, "Boundary parts").
+A part is a ``"wall"`` (no flux: ∂u/∂n = 0 for the transport) or ``"open"`` (an open
+edge: the standing layer is held at the floor, u = 0, and the rolling layer flows out
+upwind, docs/open-edges.md §1); the labels are the names a case file uses for the
+parts (docs/case-files.md, "Boundary parts"), and its ``[boundary]`` table opens some of
+them (:mod:`siloheap.problem.openings`).
 
 References
 ----------
-docs/case-files.md.
+docs/case-files.md; docs/open-edges.md.
 """
 
 import math
@@ -34,8 +37,9 @@ __all__ = [
     "require_kinds",
 ]
 
-#: The kinds a boundary part can have. A wall lets nothing through.
-BOUNDARY_KINDS = ("wall",)
+#: The kinds a boundary part can have. A wall lets nothing through; material that
+#: reaches an open part leaves the silo.
+BOUNDARY_KINDS = ("wall", "open")
 #: Relative tolerance (times the silo's diameter) within which a point lies on a part.
 ON_BOUNDARY_RTOL = 1e-9
 
@@ -176,7 +180,7 @@ class BoundaryPart:
     geometry : EndPoint, Segment or Arc
         Where the part lies.
     kind : str
-        One of :data:`BOUNDARY_KINDS` (``"wall"``).
+        One of :data:`BOUNDARY_KINDS` (``"wall"`` or ``"open"``).
     """
 
     label: str
@@ -197,6 +201,11 @@ class BoundaryPart:
     def distance(self, points):
         """Distance of points (k, d) to the part, shape (k,)."""
         return self.geometry.distance(points)
+
+    @property
+    def open(self):
+        """True for an open part (u = 0, free outflow)."""
+        return self.kind == "open"
 
     def holds(self, points, tol):
         """Whether points (k, d) lie on the part, to the absolute tolerance tol; shape (k,)."""

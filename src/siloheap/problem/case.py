@@ -49,6 +49,7 @@ import numpy as np
 from .. import schema
 from ..errors import CaseError
 from .options import EvolutionOptions
+from .openings import Boundary, opened
 from .domains import Silo
 from .material import Material
 from .sources import Source, _Term
@@ -56,7 +57,7 @@ from . import units as _units
 
 __all__ = ["Case", "load_case", "TOP_KEYS"]
 
-TOP_KEYS = ("title", "silo", "material", "source", "grid", "evolution")
+TOP_KEYS = ("title", "silo", "material", "source", "grid", "evolution", "boundary")
 #: Keys of the ``[grid]`` table.
 GRID_KEYS = ("h",)
 #: The largest case file read: a case is a few hundred bytes, a polygon of the largest
@@ -77,6 +78,9 @@ class Case:
     material : siloheap.problem.material.Material, optional
     evolution : siloheap.problem.options.EvolutionOptions, optional
     title : str, optional
+    boundary : siloheap.problem.openings.Boundary, optional
+        The ``[boundary]`` table: the parts of ∂Ω that are open (default none). The
+        case's silo is then a copy whose boundary parts have those kinds.
     units : siloheap.problem.units.Units, optional
         Set for a case given in physical units (converted to SI when it was read):
         its outputs are labelled with them. None for a dimensionless case.
@@ -88,6 +92,7 @@ class Case:
     material: Material = field(default_factory=Material)
     evolution: EvolutionOptions = field(default_factory=EvolutionOptions)
     title: str = ""
+    boundary: Boundary = field(default_factory=Boundary)
     units: _units.Units | None = None
 
     def __post_init__(self):
@@ -99,6 +104,9 @@ class Case:
         self.source.validate(self.silo)
         self.h = _units.number(self.h, "grid.h")
         schema.text(self.title, "title")
+        if not isinstance(self.boundary, Boundary):
+            raise CaseError("boundary", f"must be a [boundary] table (got {type(self.boundary).__name__})")
+        self.silo = opened(self.silo, self.boundary)
 
     @property
     def dim(self):
@@ -123,6 +131,7 @@ class Case:
             material=material,
             evolution=evolution,
             title=data.get("title", ""),
+            boundary=Boundary.from_table(data.get("boundary", {}), "boundary"),
             units=_units.declared(data),
         )
 
@@ -149,12 +158,13 @@ class Case:
             "source": terms,
             "grid": {"h": self.h},
             "evolution": self.evolution.to_dict(),
+            **({} if self.boundary.closed else {"boundary": self.boundary.to_table()}),
         }
 
     def problem_dict(self):
         """The mathematical problem alone: silo, material, source and h (no title or settings)."""
         data = self.to_dict()
-        return {k: data[k] for k in ("silo", "material", "source", "grid")}
+        return {k: data[k] for k in ("silo", "material", "source", "grid", "boundary") if k in data}
 
     def replace(self, **changes):
         """A copy of the case with some fields changed (re-validated)."""

@@ -33,6 +33,11 @@ def similarity(case, method="fe", **options):
     """
     if case.source.time_dependent:
         raise CaseError("source", "a similarity solution needs a source that does not change with time")
+    from ..problem.openings import is_open
+
+    if is_open(case.silo):
+        raise CaseError("boundary", "a silo with an open edge has no similarity solution: its heap tends to a steady "
+                                    "state (siloheap steady CASE)")  # fmt: skip
     if method == "exact":
         if options:
             raise CaseError("method", f"the exact method takes no options (got {', '.join(options)})")

@@ -319,7 +319,7 @@ def _reduce_rows_numpy(stats):
         total[k] = rows[:, k].sum()
 
 
-def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, outlets=None):
     """One step of the scheme in plain numpy: the rate's pieces and the semi-implicit update.
 
     The reference of the compiled step (:func:`siloheap.evolution.grid.kernels.numba_step`,
@@ -349,6 +349,8 @@ def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
         Receive the state at step n + 1 (inactive nodes unchanged).
     stats : ndarray, shape (Ny + 1, N_STATS)
         Receives the statistics of each row, and in its last row those of the grid.
+    outlets : siloheap.evolution.grid.outlets.Outlets, optional
+        Open faces: u held at 0 and an implicit outflow at their nodes (docs/open-edges.md §2).
     """
     inv_hx, inv_hy, alpha, beta, gamma, dt = params[:TRANSPORT]
     transport, slope = TRANSPORTS[int(params[TRANSPORT])], SLOPES[int(params[SLOPE])]
@@ -358,6 +360,7 @@ def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
     un, vn, fn = (np.asarray(a, dtype=float).reshape(-1)[index] for a in (u, v, f))
     slopes = face_slopes(directions, un)
     e = exchange_rate([SLOPE_PIECES[slope](d, s, n) for d, s in zip(directions, slopes)], alpha, gamma)
+    e = e if outlets is None else outlets.exchange(e, un, alpha, beta)
     g = np.zeros(n)
     outflow = np.zeros(n)
     for d, s in zip(directions, slopes):
@@ -365,6 +368,7 @@ def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
         outflow += _outflow(d, s, n, beta, transport)
     outflow += np.maximum(-e, 0.0)
     du_n, v_new_n = semi_implicit_update(vn, e, g + fn, dt)
+    du_n = du_n if outlets is None else outlets.drain(du_n, v_new_n, dt)
     v_new = np.array(v, dtype=float)
     du = np.zeros(u.shape)
     out = np.zeros(u.shape)

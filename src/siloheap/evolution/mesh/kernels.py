@@ -171,7 +171,7 @@ def slope_numpy(u, arrays):
     return np.sqrt(np.maximum.reduceat(g2, first))
 
 
-def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
+def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats, outlets=None):
     """Reference step in plain numpy (see the module docstring).
 
     Parameters
@@ -186,6 +186,8 @@ def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
         Receive the state at step n + 1.
     stats : ndarray, shape (N_STATS,)
         Receives the statistics, in the order of :data:`STATS`.
+    outlets : siloheap.evolution.mesh.outlets.MeshOutlets, optional
+        Open edges: u held at 0 and an implicit outflow at their nodes (docs/open-edges.md §2).
     """
     ptr, node, trans = arrays.slot_ptr, arrays.slot_node, arrays.slot_trans
     volume, inv_volume = arrays.volume, arrays.inv_volume
@@ -196,7 +198,9 @@ def step_numpy(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
     transport = beta * np.bincount(owner, trans * v_up * rise, minlength=n) * inv_volume
     outflow = beta * np.bincount(owner, trans * np.maximum(-rise, 0.0), minlength=n) * inv_volume
     exchange = gamma * (alpha - slope_numpy(u, arrays))
+    exchange = exchange if outlets is None else outlets.exchange(exchange, u, alpha, beta, arrays)
     v_new, du = update.semi_implicit(v, transport + f, dt, dt * exchange)
+    du = du if outlets is None else outlets.drain(du, v_new)
     u_out[...] = u + du
     v_out[...] = v_new
     rate = outflow + np.maximum(-exchange, 0.0)

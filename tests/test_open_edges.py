@@ -1,0 +1,309 @@
+"""Open edges (docs/open-edges.md): the [boundary] table, the grid scheme's open faces, mass and exact steady states.
+
+The exact steady states of a uniform rain f₀ (docs/open-edges.md §4, siloheap.solutions.steady):
+interval open both ends u = α min(x, L − x), v = f₀|x − L/2|/(βα); open at 0 only u = αx,
+v = f₀(L − x)/(βα); bay (0, a) × (0, b) open at y = 0: u = αy, v = f₀(b − y)/(βα); square
+every edge open: the pyramid u = α min(x, y, 1 − x, 1 − y); disk with its rim open:
+u = α(R − r), v = f₀r/(2βα); a bay with an inner wall: u = α × the geodesic distance.
+"""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import siloheap as sh
+from siloheap.analyses.steady import errors_against_exact, steady
+from siloheap.discretisations.grid import Grid
+from siloheap.errors import CaseError
+from siloheap.evolution.grid.kernels import N_STATS, step_parameters
+from siloheap.evolution.grid.outlets import Outlets
+from siloheap.evolution.grid.scheme import step_numpy
+from siloheap.evolution.loop import Evolution, evolve
+from siloheap.problem.case import Case
+from siloheap.problem.openings import Boundary, is_open
+from siloheap.solutions.steady import exact_steady
+
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "case-files.md"
+RAIN = [{"kind": "uniform", "intensity": 1.0}]
+
+
+def case(silo, opened, h, source=RAIN, material=None, **evolution):
+    table = {"silo": silo, "source": source, "grid": {"h": h}, "boundary": {"open": opened},
+             "evolution": {"backend": "numpy", **evolution}}  # fmt: skip
+    if material:
+        table["material"] = material
+    return Case.from_dict(table)
+
+
+def order(hs, errors):
+    """Fitted order: the slope of log error against log h."""
+    return float(np.polyfit(np.log(hs), np.log(errors), 1)[0])
+
+
+# -- the [boundary] table ---------------------------------------------------------------
+
+
+def test_the_boundary_table_is_documented_with_its_keys():
+    """docs/case-files.md has a [boundary] section whose table lists exactly the dataclass's keys."""
+    text = DOCS.read_text(encoding="utf-8")
+    section = text.split("## `[boundary]`", 1)[1].split("\n## ", 1)[0]
+    keys = re.findall(r"^\| `([a-z_]+)` \|", section, flags=re.M)
+    required, optional = Boundary.keys()
+    assert keys == [*required, *optional] == ["open"]
+
+
+@pytest.mark.parametrize(
+    "silo, opened, expected",
+    [
+        ({"shape": "interval", "length": 2.0}, ["right"], {"left": "wall", "right": "open"}),
+        ({"shape": "rectangle", "size": [2.0, 1.0]}, ["bottom"], {"bottom": "open", "right": "wall", "top": "wall", "left": "wall"}),
+        ({"shape": "rectangle", "size": [2.0, 1.0]}, ["all"], {"bottom": "open", "right": "open", "top": "open", "left": "open"}),
+        ({"shape": "polygon", "vertices": [[0, 0], [2, 0], [1, 1]]}, [{"edge": 1}], {"edge_0": "wall", "edge_1": "open", "edge_2": "wall"}),
+        ({"shape": "annulus", "radius": 1.0, "inner_radius": 0.3}, ["outer"], {"outer": "open", "inner": "wall"}),
+        ({"shape": "lshape"}, ["notch_bottom", "notch_left"], {"bottom": "wall", "right": "wall", "notch_bottom": "open",
+                                                              "notch_left": "open", "top": "wall", "left": "wall"}),
+    ],
+)  # fmt: skip
+def test_open_names_the_parts_it_opens(silo, opened, expected):
+    """Each label, "all" and {edge = i} open exactly the parts named; the rest stay walls."""
+    c = case(silo, opened, 0.1)
+    assert {p.label: p.kind for p in c.silo.boundary_parts()} == expected
+    assert is_open(c.silo)
+    again = Case.from_dict(c.to_dict())  # the case file written back opens the same parts
+    assert [(p.label, p.kind) for p in again.silo.boundary_parts()] == [(p.label, p.kind) for p in c.silo.boundary_parts()]
+
+
+def test_gates_cut_a_rim_into_arcs_that_cover_it():
+    """{angles = [a, b]} cuts a disk's rim into open gates and wall arcs; their lengths sum to 2πR."""
+    c = case({"shape": "disk", "radius": 2.0}, [{"angles": [-20, 20]}, {"angles": [160, 200]}], 0.2)
+    parts = c.silo.boundary_parts()
+    assert [(p.label, p.kind) for p in parts] == [("rim[-20,20]", "open"), ("rim[160,200]", "open"), ("rim_1", "wall"),
+                                                  ("rim_2", "wall")]  # fmt: skip
+    assert sum(p.measure for p in parts) == pytest.approx(4 * np.pi, rel=1e-14)
+    assert parts[0].measure == pytest.approx(2.0 * np.radians(40), rel=1e-14)
+    # A point of the rim at polar angle 10° lies on the first gate, one at 90° on the wall.
+    on_rim = 2.0 * np.array([[np.cos(np.radians(10)), np.sin(np.radians(10))], [0.0, 1.0]])
+    assert c.silo.boundary_part_of(on_rim).tolist() == [0, 2]
+
+
+def test_a_closed_case_is_unchanged():
+    """Without [boundary] the silo keeps its own parts (all walls) and the case file has no [boundary] table."""
+    c = Case.from_dict({"silo": {"shape": "disk", "radius": 1.0}, "source": RAIN, "grid": {"h": 0.1}})
+    assert not is_open(c.silo) and "boundary" not in c.to_dict()
+    assert "boundary_parts" not in vars(c.silo)
+    reopened = case({"shape": "disk", "radius": 1.0}, ["rim"], 0.1)
+    assert not is_open(reopened.replace(boundary=Boundary()).silo)
+
+
+@pytest.mark.parametrize(
+    "silo, opened, key, words",
+    [
+        ({"shape": "rectangle", "size": [1, 1]}, ["front"], "boundary.open[0]", "unknown part 'front'"),
+        ({"shape": "interval", "length": 1}, ["left", "middle"], "boundary.open[1]", "its parts: left, right"),
+        ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [0, 1]]}, [{"edge": 3}], "boundary.open[0].edge", "edges 0 to 2"),
+        ({"shape": "rectangle", "size": [1, 1]}, [{"angles": [0, 30]}], "boundary.open[0]", "rim"),
+        ({"shape": "disk", "radius": 1}, [{"angles": [0, 30]}, {"angles": [20, 40]}], "boundary.open", "overlap"),
+        ({"shape": "disk", "radius": 1}, [{"angles": [30, 0]}], "boundary.open[0].angles", "a < b"),
+        ({"shape": "disk", "radius": 1}, [{"gate": 1}], "boundary.open[0]", "must be a label"),
+        ({"shape": "disk", "radius": 1}, "rim", "boundary.open", "must be an array"),
+    ],
+)  # fmt: skip
+def test_bad_openings_are_refused_with_one_line(silo, opened, key, words):
+    with pytest.raises(CaseError) as info:
+        case(silo, opened, 0.1)
+    message = str(info.value)
+    assert message.startswith(f"{key}:") and words in message and "\n" not in message
+
+
+def test_similarity_refuses_an_open_case_pointing_to_steady():
+    with pytest.raises(CaseError, match=r"^boundary: .*no similarity solution.*siloheap steady"):
+        sh.similarity(case({"shape": "interval", "length": 1.0}, ["left"], 0.1), "fe")
+
+
+# -- the open faces of the grid scheme --------------------------------------------------
+
+
+def _random_step(c, seed):
+    """One numpy step with open faces from a random state; the state, the new state and the outlets."""
+    rng = np.random.default_rng(seed)
+    grid = Grid(c.silo, c.h)
+    outlets = Outlets(grid)
+    u = grid.from_nodes(rng.uniform(0.0, 0.05, grid.n_active), fill=0.0)  # slopes below α
+    u.reshape(-1)[grid.index[outlets.nodes]] = 0.0
+    v = grid.from_nodes(rng.uniform(0.0, 0.2, grid.n_active), fill=0.0)
+    f = np.where(grid.mask, rng.uniform(0.0, 1.0, grid.shape), 0.0)
+    mat = c.material
+    dt = 0.1 * grid.h / (mat.alpha * mat.beta)  # within the stability bound of such a state
+    params = step_parameters(1 / grid.h, 1 / grid.h, mat.alpha, mat.beta, mat.gamma, dt, 0, 0)
+    u1, v1 = np.empty_like(u), np.empty_like(v)
+    step_numpy(u, v, f, grid.mask.astype(np.uint8), 1 / grid.extents[0], 1 / grid.extents[1], params, u1, v1,
+               np.empty((grid.shape[0] + 1, N_STATS)), outlets=outlets)  # fmt: skip
+    return grid, outlets, (u, v, f, dt), (u1, v1)
+
+
+@pytest.mark.parametrize(
+    "silo, opened",
+    [
+        ({"shape": "interval", "length": 1.0}, ["left"]),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["all"]),
+        ({"shape": "disk", "radius": 1.0}, [{"angles": [-30, 60]}]),
+        ({"shape": "lshape"}, ["notch_left"]),
+    ],
+)
+def test_one_step_with_open_faces_balances_its_mass(silo, opened):
+    """Σ|cell|(u + v) after a step = before + Δt Σ|cell| f − Δt (outflow), to round-off; u = 0 held at open nodes; v ≥ 0."""
+    c = case(silo, opened, 0.1)
+    grid, outlets, (u, v, f, dt), (u1, v1) = _random_step(c, 7)
+    vol = grid.volume
+    before = (vol * (u + v)).sum() + dt * (vol * f).sum()
+    after = (vol * (u1 + v1)).sum() + dt * outlets.rate.sum()
+    assert after == pytest.approx(before, rel=1e-14)
+    assert np.all(u1.reshape(-1)[grid.index[outlets.nodes]] == 0.0)
+    assert v1[grid.mask].min() >= 0.0
+    assert outlets.rate.min() > 0 and len(outlets.rate) == len(outlets.labels)
+
+
+@pytest.mark.parametrize(
+    "silo, opened, source",
+    [
+        ({"shape": "interval", "length": 1.0}, ["right"], [{"kind": "box", "lower": [0.2], "upper": [0.4], "intensity": 2.0}]),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], RAIN),
+        ({"shape": "disk", "radius": 1.0}, [{"angles": [-20, 20]}], [{"kind": "ball", "center": [0.2, 0.1], "radius": 0.3, "intensity": 1.0}]),
+        ({"shape": "ellipse", "semi_axes": [1.0, 0.6]}, [{"angles": [80, 100]}], RAIN),
+        ({"shape": "annulus", "radius": 1.0, "inner_radius": 0.3}, ["inner"], RAIN),
+        ({"shape": "lshape"}, ["bottom", "left"], RAIN),
+        ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [1.2, 0.8], [0, 1]]}, [{"edge": 0}, {"edge": 2}], RAIN),
+    ],
+)  # fmt: skip
+def test_mass_poured_is_stored_or_out_at_every_stop(silo, opened, source):
+    """poured − stored − out ≤ 1e-12 · poured, stopped by t_max, by max_steps and at the steady state, on every shape."""
+    c = case(silo, opened, 0.1, source=source, t_max=0.6)
+    for options in (c.evolution, c.evolution.replace(max_steps=37)):
+        r = evolve(c, options)
+        out = sum(r.meta["steady"]["outflow"].values())
+        assert abs(r.poured - r.mass - out) <= 1e-12 * r.poured
+        assert r.v.min() >= 0.0
+    assert out > 0
+
+
+# -- the exact steady states, reproduced at a fitted order ------------------------------
+
+
+def _errors(c, hs, interior=0.0):
+    rows = []
+    for h in hs:
+        sub = c.replace(h=h)
+        r = evolve(sub)
+        assert r.meta["stop"] == "steady"
+        out = sum(r.meta["steady"]["outflow"].values())
+        assert abs(r.poured - r.mass - out) <= 1e-12 * r.poured
+        rows.append(errors_against_exact(r, sub, interior=interior))
+    return {k: np.array([row[k] for row in rows]) for k in rows[0]}
+
+
+@pytest.mark.parametrize(
+    "silo, opened",
+    [
+        ({"shape": "interval", "length": 1.0}, ["left", "right"]),
+        ({"shape": "interval", "length": 1.0}, ["left"]),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"]),
+    ],
+)
+def test_straight_rays_are_reproduced_u_exactly_and_v_at_first_order(silo, opened):
+    """Interval (both ends, one end) and bay: u = α d on the grid (|Du| = α holds exactly on the
+    lattice: the error is the stop's, below 10·tol), v = f₀(ℓ − d)/(βα) at order 1 (max and L¹)."""
+    c = case(silo, opened, 0.1, material={"alpha": 0.8, "beta": 1.5, "gamma": 2.0}, tol=1e-6, t_max=80.0)
+    hs = [0.1, 0.05, 0.025]
+    e = _errors(c, hs)
+    assert e["u_max"].max() < 1e-5
+    for key in ("v_max", "v_l1"):
+        assert order(hs, e[key]) == pytest.approx(1.0, abs=0.1), key
+    assert e["v_max"][-1] < 0.06
+
+
+def test_the_pyramid_of_an_open_square_is_reproduced_at_first_order():
+    """Square, every edge open: u = α min(x, y, 1 − x, 1 − y), v = f₀(ρ − d)/(βα) along the rays;
+    u and v, max and L¹, at order ≥ 0.9."""
+    c = case({"shape": "rectangle", "size": [1.0, 1.0]}, ["all"], 0.1, tol=1e-5, t_max=80.0)
+    hs = [0.1, 0.05, 0.025]
+    e = _errors(c, hs)
+    for key in ("u_max", "u_l1", "v_max", "v_l1"):
+        assert order(hs, e[key]) > 0.9, key
+    assert e["u_max"][-1] < 0.01 and e["v_max"][-1] < 0.04
+
+
+def test_an_open_disk_on_the_grid_has_its_cone():
+    """Disk, rim open: u = α(R − r) to first order on the staircase (max and L¹ at order ≥ 0.7);
+    v = f₀r/(2βα) only in L¹ away from the rim (docs/open-edges.md §5: the staircase's open
+    nodes channel the rolling layer, its max error does not fall)."""
+    c = case({"shape": "disk", "radius": 1.0}, ["rim"], 0.2, tol=1e-5, t_max=80.0, discretisation="grid")
+    hs = [0.2, 0.1, 0.05]
+    e = _errors(c, hs)
+    for key in ("u_max", "u_l1"):
+        assert order(hs, e[key]) > 0.7, key
+    assert e["u_max"][-1] < 0.08
+
+
+def test_an_open_disk_on_the_mesh_has_its_cone_and_its_rolling_layer():
+    """Disk, rim open, on the triangulation (the rim is the mesh's boundary): u = α(R − r) and
+    v = f₀r/(2βα), max and L¹, at a fitted order (measured at h = 0.2, 0.1, 0.05: u max 0.068,
+    0.041, 0.019; v L¹ 0.141, 0.077, 0.040; docs/open-edges.md §5)."""
+    c = case({"shape": "disk", "radius": 1.0}, ["rim"], 0.2, tol=1e-5, t_max=80.0, discretisation="mesh")
+    hs = [0.2, 0.141, 0.1]
+    rows = []
+    for h in hs:
+        sub = c.replace(h=h)
+        evolution = Evolution(sub)
+        r = evolution.run()
+        assert r.meta["stop"] == "steady" and r.meta["discretisation"] == "mesh"
+        out = sum(r.meta["steady"]["outflow"].values())
+        assert abs(r.poured - r.mass - out) <= 1e-12 * r.poured
+        exact = exact_steady(sub)
+        vol = evolution.stepper.volume
+        eu, ev = np.abs(r.u - exact.u(r.points)), np.abs(r.v - exact.v(r.points))
+        rows.append((eu.max(), vol @ eu, ev.max(), vol @ ev))
+    rows = np.array(rows)
+    for k, name in enumerate(("u_max", "u_l1", "v_max", "v_l1")):
+        assert order(hs, rows[:, k]) > (0.4 if name == "v_max" else 0.7), name
+    assert rows[-1, 0] < 0.05 and rows[-1, 3] < 0.09
+
+
+def test_a_bay_with_an_inner_wall_fills_to_the_geodesic_distance():
+    """Bay (0, 2) × (0, 1) open at y = 0 with a wall (0.8 ≤ x ≤ 1.2, y ≤ 0.6) standing out of the
+    front (a notch of the polygon): material behind the wall must flow round it, and the steady
+    u is α times the geodesic distance to the open front (fast marching), converging; it
+    differs from α times the straight distance by more than the error. The corner of the wall
+    is the apex of a fan of rays, where the first-order eikonal of the scheme converges at
+    about h^½ (measured: max 0.063, 0.045, 0.031 at h = 0.2, 0.1, 0.05; docs/open-edges.md §5);
+    v is not compared: behind the wall the rain gathers at the corner and runs down along
+    the wall, a line concentration of the continuum's v."""
+    notch = [[0, 0], [0.8, 0], [0.8, 0.6], [1.2, 0.6], [1.2, 0], [2, 0], [2, 1], [0, 1]]
+    c = case({"shape": "polygon", "vertices": notch}, [{"edge": 0}, {"edge": 4}], 0.1, tol=1e-4, t_max=80.0,
+             discretisation="grid")  # fmt: skip
+    hs = [0.2, 0.1, 0.05]
+    e = _errors(c, hs)
+    assert order(hs, e["u_max"]) > 0.4 and order(hs, e["u_l1"]) > 0.3
+    assert e["u_max"][-1] < 0.04
+    sub = c.replace(h=0.05)
+    r = evolve(sub)
+    exact = exact_steady(sub)
+    straight = np.min([p.distance(r.points) for p in sub.silo.boundary_parts() if p.open], axis=0)
+    behind = (np.abs(r.points[:, 0] - 1.0) < 0.2) & (r.points[:, 1] >= 0.6)
+    gap = np.abs(exact.u(r.points) - straight)[behind].max()
+    assert gap > 3 * e["u_max"][-1]
+    assert exact.formula == "fast marching"
+
+
+def test_steady_exact_and_evolve_agree_on_a_bay():
+    """steady() by both methods on the bay: stored volumes agree to the grid's first-order error;
+    the exact state stores ∫(u + v) = αab²/2 + f₀ab²/(2βα)."""
+    c = case({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], 0.025, tol=1e-6, t_max=80.0)
+    exact, _ = steady(c, "exact")
+    run, result = steady(c, "evolve")
+    assert exact.stored == pytest.approx(1.0 * 0.25 / 2 + 1.0 * 0.25 / 2, rel=1e-12)
+    assert run.converged and run.verdict == "steady"
+    assert abs(run.mass_error) < 1e-12
+    assert run.stored == pytest.approx(exact.stored, rel=0.05)
+    assert run.outflow_parts.keys() == {"bottom"}
