@@ -21,7 +21,8 @@ where g = U − tan θ · d is largest, at
 S the stored volume (the standing and the rolling layer), A the air between the heap
 and the top, u(x, t_full) = U(x) − max g + H the heap's height. With a flat top and a
 point inlet at the centre of a cylinder of radius R, as the rolling length ℓ → 0, U
-becomes the cone of slope α and A → πR²·R·α/3, the engineers' cone formula.
+becomes the cone of slope α and A + ∫V → πR²·Rα − πR²·Rα/3 = (2/3)πR³α, the engineers' cone formula
+(the cylinder of the cone's height less the cone; the issue's πR²·R tan φ/3 is the cone itself).
 
 The shape U comes from the exact formulas where they exist (an interval; a disk with a
 source radially symmetric about its centre: docs/method.md §3), integrated by
