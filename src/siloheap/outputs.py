@@ -103,6 +103,14 @@ class EvolutionSummary(Output):
     out: str | None = optional()
     instability_rate: float | None = optional()
     instability_period: float | None = optional()
+    stability: str | None = optional()
+    regime: str | None = optional()
+    mean_converged: bool | None = optional()
+    mean_change: float | None = optional()
+    ripple_rms: float | None = optional()
+    ripple_max: float | None = optional()
+    ripple_orders: list | None = optional()
+    ripple_frequencies: list | None = optional()
 
 
 @dataclass
@@ -203,6 +211,8 @@ class EvolutionMeta(Output):
     options: dict
     area: float
     steady: dict | None = optional()
+    regime: str | None = None
+    statistics: dict | None = None
 
 
 @dataclass

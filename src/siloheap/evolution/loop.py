@@ -104,7 +104,7 @@ class Evolution:
         self.options = case.evolution if options is None else options
         self.material = case.material
         self.stepper = make_stepper(case, self.options)
-        self.watch = self.check = self.steady = None
+        self.watch = self.check = self.steady = self.ripples = None
         self.previous = None
 
     def initial_state(self):
@@ -134,6 +134,11 @@ class Evolution:
             return [self.steady]
         self.watch, self.check = OscillationWatch(), StabilityCheck()
         rules = [SimilarityStop(self.options.tol), self.check, self.watch]
+        if self.options.unsettled == "statistics":  # "unstable" starts a measurement (docs/stability.md §7)
+            from .ripples import RipplingStatistics
+
+            self.ripples = RipplingStatistics(rules)
+            rules = [self.ripples]
         return rules if since <= 0 else [_ArmedFrom(rule, since) for rule in rules]
 
     def resume(self, path):
@@ -361,12 +366,17 @@ class Evolution:
                 options=self.options.to_dict(),
                 area=stepper.area,
                 steady=None if self.steady is None else self.steady.summary,
+                regime=None if self.ripples is None or self.ripples.statistics is None else "oscillating",
+                statistics=None if self.ripples is None else self.ripples.statistics,
             ).to_dict(),
             **snaps,
+            **({} if self.ripples is None else self.ripples.arrays),
         )
 
 
     def _instability(self, reason):
+        if self.ripples is not None and self.ripples.trigger:
+            return self.ripples.trigger
         if reason not in UNSETTLED:
             return None
         return next((t.measured for t in (self.check, self.watch) if t is not None and t.measured), None)

@@ -142,6 +142,11 @@ def build_parser():
     p.add_argument("--checkpoint-every", type=_positive_float, help="seconds between checkpoints (default 60)")
     p.add_argument("--resume", help="continue from this checkpoint")
     p.add_argument(
+        "--unsettled",
+        choices=("stop", "statistics"),
+        help="a run that does not settle: stop (default, exit 4) or measure its rippling state",
+    )
+    p.add_argument(
         "--progress", action=argparse.BooleanOptionalAction, default=None, help="progress bar (default: on a terminal)"
     )
     _outputs(p, "evolve")
@@ -161,7 +166,7 @@ def build_parser():
         action="store_true",
         help="the continuum model's modes per angular order (1D silos; disks with a centred radial source)",
     )
-    p.add_argument("--orders", type=_orders, help="angular orders of --continuum, A:B or a list (default 0:100)")
+    p.add_argument("--orders", type=_orders, help="angular orders of --continuum, A:B or a list (default: 20 orders from 0 to 100)")
     _memory_option(p)
 
     p = sub.add_parser("table1", help="the paper's convergence table (1D)")
@@ -489,6 +494,7 @@ def cmd_evolve(args):
         max_steps=args.max_steps,
         snapshots=args.snapshots,
         backend=args.backend,
+        unsettled=args.unsettled,
     )
     evolution = Evolution(case, options)
     state = evolution.resume(args.resume) if args.resume else None
@@ -505,9 +511,9 @@ def cmd_evolve(args):
     if args.out:
         _save_result(result, args.out)
     if args.plot:
-        from .plotting import plot_result
+        from .plotting import plot_result, plot_statistics
 
-        plot_result(result, args.plot)
+        (plot_statistics if result.u_mean is not None else plot_result)(result, args.plot)
     instability = result.meta.get("instability") or {}
     summary = EvolutionSummary(
         t=result.t,
@@ -526,7 +532,22 @@ def cmd_evolve(args):
         instability_rate=instability.get("growth"),
         instability_period=instability.get("period"),
     )
+    if result.converged:
+        from ..stability.verdict import run_verdict, statement
+
+        summary.stability = statement(run_verdict(case, result), converged=True)
+    statistics = result.meta.get("statistics")
+    if statistics and statistics.get("regime"):
+        summary.regime = statistics["regime"]
+        summary.mean_converged = statistics["mean_converged"]
+        summary.mean_change = _finite(statistics["mean_change"])
+        summary.ripple_rms = statistics["u_rms"]
+        summary.ripple_max = statistics["u_max_deviation"]
+        summary.ripple_orders = statistics.get("orders")
+        summary.ripple_frequencies = statistics.get("frequencies")
     _print(summary, args.json, f"evolution of {args.case}")
+    if statistics and statistics.get("regime"):
+        return 0
     if result.meta["stop"] == "unstable":
         period = instability["period"]
         _error(
@@ -664,7 +685,8 @@ def _continuum_stability(case, args):
     print(f"continuum stability of the similarity state of {args.case} (c = {result.c:.6g}), {scanned}: {verdict}")
     lead = result.leading
     print(f"  leading: order {lead.order}, sigma = {lead.sigma:.4g}, omega = {lead.omega:.4g}")
-    print(f"  {'order':>5} {'sigma':>11} {'omega':>10}   sigma on {', '.join(str(n) for n in result.cells)} cells")
+    unit = "collocation points" if result.method == "spectral" else "cells"
+    print(f"  {'order':>5} {'sigma':>11} {'omega':>10}   sigma on {', '.join(str(n) for n in result.cells)} {unit}")
     for row in rows:
         on_cells = " ".join(f"{s:+.4f}" for s in row.sigmas)
         print(f"  {row.order:5d} {row.sigma:+11.4g} {row.omega:10.4g}   {on_cells}")

@@ -209,7 +209,7 @@ def figure_continuum_orders(out, quick=False):
     data = []
     for intensity in CYLINDER_INTENSITIES:
         case = Case(silo=Disk(1.0), source=[Ball([0.0, 0.0], 0.3, intensity)], h=0.05)
-        result = continuum_stability(case, orders=orders, cells=cells)
+        result = continuum_stability(case, orders=orders, cells=cells, method="cells")
         data.append({"intensity": intensity, **result.to_dict()})
         ax.plot(orders, [row.sigma for row in result.rows], ".-", ms=3, label=f"c = {result.c:g}")
     ax.axhline(0.0, color="k", lw=0.6)

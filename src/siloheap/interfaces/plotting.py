@@ -11,6 +11,7 @@ import numpy as np
 
 __all__ = [
     "plot_result",
+    "plot_statistics",
     "plot_rows",
     "profile_axes",
     "surface",
@@ -253,6 +254,52 @@ def plot_result(result, path, title=None):
             label_profile(ax_s, "x", "u")
             ax_s.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         fig.subplots_adjust(wspace=0.5)
+    if title:
+        fig.suptitle(title)
+    save(fig, path)
+
+
+def plot_statistics(result, path, title=None):
+    """The rippling state of a run that measured it (``--unsettled statistics``, docs/stability.md §7).
+
+    Three panels: the time-mean heap ū (a profile in 1D, a surface in 2D); the envelope —
+    the rms and the range of u − ct − ū (against x in 1D, at the nodes against the
+    distance from the silo's centre in 2D); the amplitude per angular order at the outer
+    wall on round silos (else the rms of v).
+    """
+    statistics = result.meta.get("statistics") or {}
+    title = title if title is not None else _case(result).get("title") or None
+    fig = figure(figsize=(15, 4.4))
+    points = result.points
+    if points.shape[1] == 1:
+        ax_m = fig.add_subplot(1, 3, 1)
+        x = points[:, 0]
+        order = np.argsort(x)
+        ax_m.plot(x[order], result.u_mean[order], label="ū")
+        ax_m.plot(x[order], result.v_mean[order], label="v̄")
+        label_profile(ax_m, "x", "time mean", legend=True, fontsize=8)
+        where, name = x, "x"
+    else:
+        ax_m = fig.add_subplot(1, 3, 1, projection="3d")
+        surface(ax_m, points, _triangles(result), result.u_mean, title="time-mean heap ū", zlabel="ū")
+        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        where, name = np.linalg.norm(points - centre, axis=1), "distance from the centre"
+    ax_e = fig.add_subplot(1, 3, 2)
+    order = np.argsort(where)
+    ax_e.plot(where[order], result.u_rms[order], ".", ms=2, label="rms of u − ct − ū")
+    ax_e.plot(where[order], result.u_high[order], ".", ms=2, label="max")
+    ax_e.plot(where[order], result.u_low[order], ".", ms=2, label="min")
+    label_profile(ax_e, name, "envelope", legend=True, fontsize=8)
+    ax_s = fig.add_subplot(1, 3, 3)
+    amplitudes = statistics.get("amplitude_by_order")
+    if amplitudes:
+        ax_s.semilogy(np.arange(len(amplitudes)), np.maximum(amplitudes, 1e-300), "o-", ms=3)
+        ax_s.set_title("amplitude per angular order at the wall", fontsize=9)
+        label_profile(ax_s, "order m", "rms amplitude")
+    else:
+        ax_s.plot(where[order], result.v_rms[order], ".", ms=2)
+        label_profile(ax_s, name, "rms of v − v̄")
+    fig.subplots_adjust(wspace=0.35)
     if title:
         fig.suptitle(title)
     save(fig, path)

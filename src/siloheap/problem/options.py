@@ -9,7 +9,16 @@ from dataclasses import asdict, dataclass
 from .. import schema
 from ..errors import CaseError
 
-__all__ = ["EvolutionOptions", "TRANSPORTS", "SLOPES", "BACKENDS", "DISCRETISATIONS", "SAFETY", "NUMERICAL_OPTIONS"]
+__all__ = [
+    "EvolutionOptions",
+    "TRANSPORTS",
+    "SLOPES",
+    "BACKENDS",
+    "DISCRETISATIONS",
+    "UNSETTLED",
+    "SAFETY",
+    "NUMERICAL_OPTIONS",
+]
 
 #: Transport formulas and slope choices: the integer flag a kernel takes is the
 #: position of the name here.
@@ -19,6 +28,9 @@ BACKENDS = ("numba", "numpy")
 #: Where the evolution runs: "auto" takes the Cartesian grid on silos whose walls lie
 #: on grid lines (interval, rectangle, L-shape) and the silo's triangulation elsewhere.
 DISCRETISATIONS = ("auto", "grid", "mesh")
+#: What a run that does not settle does: stop (exit 4), or run on and measure the
+#: rippling state's statistics (docs/stability.md §7).
+UNSETTLED = ("stop", "statistics")
 #: Default Δt as a fraction of the stability bound (docs/method.md §5.4).
 SAFETY = 0.4
 #: The options that change the numbers a run computes: a checkpoint resumes only
@@ -59,6 +71,10 @@ class EvolutionOptions(schema.Table):
         grid lines and the triangulation elsewhere (docs/mesh-evolution.md).
     threads : int, optional
         Threads of the compiled kernel; default automatic (docs/performance.md).
+    unsettled : {"stop", "statistics"}
+        When the run does not settle (the oscillation watch or the stability check says
+        "unstable"): stop there (default), or run on and measure the time-mean heap, its
+        ripples and their spectrum until the mean has converged (docs/stability.md §7).
 
     References
     ----------
@@ -75,9 +91,16 @@ class EvolutionOptions(schema.Table):
     backend: str = "numba"
     discretisation: str = "auto"
     threads: int | None = None
+    unsettled: str = "stop"
 
     def __post_init__(self):
-        named = {"scheme": TRANSPORTS, "slope": SLOPES, "backend": BACKENDS, "discretisation": DISCRETISATIONS}
+        named = {
+            "scheme": TRANSPORTS,
+            "slope": SLOPES,
+            "backend": BACKENDS,
+            "discretisation": DISCRETISATIONS,
+            "unsettled": UNSETTLED,
+        }
         for key, choices in named.items():
             schema.name(getattr(self, key), f"evolution.{key}", choices)
         for key in ("tol", "t_max"):
