@@ -4,7 +4,7 @@ A conveyor pours f = 2 on B((1, 0.7), 0.15); the heap grows until it spills over
 open front, and the evolution stops at its steady state (u_t ≈ 0, outflow = pouring,
 held for a relaxation time: docs/open-edges.md §3). With a localised source the state
 depends on the filling history, so the evolution is the answer
-(``siloheap steady examples/cases/bay.toml``). Expected run time: 1 min.
+(``siloheap steady examples/cases/bay.toml``). Expected run time: 15 s.
 """
 
 from siloheap.interfaces import figure_open, paper

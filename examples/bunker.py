@@ -3,7 +3,7 @@
 A central inlet pours f = 2 on B(0, 0.2); material leaves only through the gate
 (u = 0 there, free outflow), and the evolution stops at the steady state
 (``siloheap steady examples/cases/bunker.toml``, docs/open-edges.md §6).
-Expected run time: 1 min.
+Expected run time: 45 s (the mesh settles at t ≈ 370).
 """
 
 from siloheap.interfaces import figure_open, paper

@@ -8,6 +8,7 @@ u = α(R − r), v = f₀r/(2βα); a bay with an inner wall: u = α × the geod
 """
 
 import re
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -163,6 +164,82 @@ def test_one_step_with_open_faces_balances_its_mass(silo, opened):
     assert np.all(u1.reshape(-1)[grid.index[outlets.nodes]] == 0.0)
     assert v1[grid.mask].min() >= 0.0
     assert outlets.rate.min() > 0 and len(outlets.rate) == len(outlets.labels)
+
+
+@pytest.mark.parametrize("slope", [0, 1])
+@pytest.mark.parametrize(
+    "silo, opened",
+    [
+        ({"shape": "interval", "length": 1.0}, ["left", "right"]),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["all"]),
+        ({"shape": "disk", "radius": 1.0}, [{"angles": [-30, 60]}]),
+        ({"shape": "lshape"}, ["notch_left", "bottom"]),
+    ],
+)
+def test_the_compiled_open_step_equals_the_numpy_step(silo, opened, slope):
+    """The compiled walled step followed by Outlets.correct equals step_numpy(outlets=) on random
+    states to 1e-13 (both slopes), statistics and outflow per part included."""
+    from siloheap.evolution.grid.kernels import numba_step
+    from siloheap.evolution.grid.outlets import compiled_open_step
+
+    c = case(silo, opened, 0.1)
+    grid = Grid(c.silo, c.h)
+    rng = np.random.default_rng(11)
+    u = grid.from_nodes(rng.uniform(0.0, 0.05, grid.n_active), fill=0.0)
+    outlets = Outlets(grid)
+    u.reshape(-1)[grid.index[outlets.nodes]] = 0.0
+    v = grid.from_nodes(rng.uniform(0.0, 0.2, grid.n_active), fill=0.0)
+    f = np.where(grid.mask, rng.uniform(0.0, 1.0, grid.shape), 0.0)
+    mat = c.material
+    params = step_parameters(1 / grid.h, 1 / grid.h, mat.alpha, mat.beta, mat.gamma, 0.01, 0, slope)
+    args = (u, v, f, grid.mask.astype(np.uint8), 1 / grid.extents[0], 1 / grid.extents[1], params)
+    results = []
+    for step in (partial(step_numpy, outlets=outlets), compiled_open_step(numba_step((1, 1)), outlets)):
+        u1, v1, stats = np.empty_like(u), np.empty_like(v), np.empty((grid.shape[0] + 1, N_STATS))
+        step(*args, u1, v1, stats)
+        results.append((u1, v1, stats[-1].copy(), outlets.rate.copy()))
+    (ua, va, sa, ra), (ub, vb, sb, rb) = results
+    scale = max(np.abs(va).max(), 1.0)
+    assert np.abs(ua - ub).max() <= 1e-13 * scale and np.abs(va - vb).max() <= 1e-13 * scale
+    np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rb, ra, rtol=1e-12, atol=0)
+
+
+def test_the_compiled_open_mesh_step_equals_the_numpy_step():
+    """On the triangulation of a disk with a gate: the compiled walled step and MeshOutlets.correct
+    equal the mesh's step_numpy(outlets=) on a random state to 1e-13, statistics and outflow included."""
+    from siloheap.discretisations.dual import DualMesh
+    from siloheap.discretisations.mesh import mesh_silo
+    from siloheap.evolution.mesh import kernels as mk
+    from siloheap.evolution.mesh.outlets import MeshOutlets, compiled_open_step
+
+    c = case({"shape": "disk", "radius": 1.0}, [{"angles": [-40, 40]}], 0.15)
+    dual = DualMesh.from_mesh(mesh_silo(c.silo, c.h))
+    outlets, arrays = MeshOutlets(dual), mk.DualArrays.from_dual(dual)
+    rng = np.random.default_rng(5)
+    n = dual.n_nodes
+    u, v, f = rng.uniform(0, 0.05, n), rng.uniform(0, 0.2, n), rng.uniform(0, 1, n)
+    u[outlets.nodes] = 0.0
+    results = []
+    for step in (partial(mk.step_numpy, outlets=outlets), compiled_open_step(mk.numba_step(1), outlets)):
+        u1, v1, stats = np.empty(n), np.empty(n), np.empty(mk.N_STATS)
+        step(u, v, f, arrays, 1.0, 1.0, 1.0, 0.01, u1, v1, stats)
+        results.append((u1, v1, stats.copy(), outlets.rate.copy()))
+    (ua, va, sa, ra), (ub, vb, sb, rb) = results
+    assert np.abs(ua - ub).max() <= 1e-13 and np.abs(va - vb).max() <= 1e-13
+    np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rb, ra, rtol=1e-12, atol=0)
+    assert len(outlets.labels) == 1 and ra[0] > 0
+
+
+def test_a_compiled_open_run_reaches_the_numpy_runs_steady_state():
+    """The bay to its steady state with both backends: the same stop, u and v within 1e-9, mass to 1e-12."""
+    c = case({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], 0.05, tol=1e-5, t_max=80.0)
+    runs = [evolve(c, c.evolution.replace(backend=backend)) for backend in ("numpy", "numba")]
+    for r in runs:
+        out = sum(r.meta["steady"]["outflow"].values())
+        assert r.meta["stop"] == "steady" and abs(r.poured - r.mass - out) <= 1e-12 * r.poured
+    assert np.abs(runs[0].u - runs[1].u).max() < 1e-9 and np.abs(runs[0].v - runs[1].v).max() < 1e-9
 
 
 @pytest.mark.parametrize(

@@ -168,3 +168,30 @@ def test_siloheap_steady_writes_json_and_the_arrays_of_evolve(tmp_path, capsys):
             assert data["outflow"] == pytest.approx(data["poured"], rel=1e-12)
             assert data["stored"] == pytest.approx(0.25, rel=1e-12)  # ∫(u + v) = ab²/2 (1 + 1) with α = β = f₀ = 1
     assert main(["steady", str(path), "--method", "nope"]) == 2
+
+
+def test_compare_on_an_open_interval_fits_the_orders(tmp_path, capsys):
+    """`siloheap compare CASE --json` on the interval open at both ends: v first order (max and L¹),
+    u exact to the stop (v = f₀|x − 1/2|/(βα), u = α min(x, 1 − x))."""
+    path = tmp_path / "table.toml"
+    path.write_text('[silo]\nshape = "interval"\nlength = 1.0\n[boundary]\nopen = ["all"]\n[[source]]\nkind = "uniform"\n'
+                    'intensity = 1.0\n[grid]\nh = 0.1\n[evolution]\nbackend = "numpy"\ntol = 1e-6\nt_max = 80.0\n',
+                    encoding="utf-8")  # fmt: skip
+    assert main(["compare", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["h"] == [0.1, 0.05, 0.025] and len(data["errors"]) == 3
+    assert data["orders"]["v_max"] == pytest.approx(1.0, abs=0.05) and data["orders"]["v_l1"] > 0.9
+    assert max(row["u_max"] for row in data["errors"]) < 1e-5
+
+
+def test_the_example_cases_are_the_figures_cases():
+    """examples/cases/{stockpile,bay,bunker}.toml are the cases the figures of siloheap paper --all draw."""
+    from pathlib import Path
+
+    from siloheap.interfaces import figure_open
+    from siloheap.problem.case import load_case
+
+    cases = Path(__file__).resolve().parents[1] / "examples" / "cases"
+    for name, make in (("stockpile", figure_open.stockpile_case), ("bay", figure_open.bay_case),
+                       ("bunker", figure_open.bunker_case)):  # fmt: skip
+        assert load_case(cases / f"{name}.toml").to_dict() == make().to_dict(), name

@@ -278,19 +278,6 @@ class FillResult(Output):
 
 
 @dataclass
-class PlaceSummary(Output):
-    """``siloheap place CASE --inlets N --json``: the best inlet layout found."""
-
-    centers: list
-    objective: str
-    value: float
-    effective_capacity: float
-    height_range: float
-    evaluations: int
-    starts: int
-
-
-@dataclass
 class SteadySummary(Output):
     """``siloheap steady CASE --json``: the steady state of a silo with open edges (docs/open-edges.md)."""
 
@@ -319,6 +306,19 @@ class SteadyOrders(Output):
     h: list
     errors: list
     orders: dict
+
+
+@dataclass
+class PlaceSummary(Output):
+    """``siloheap place CASE --inlets N --json``: the best inlet layout found."""
+
+    centers: list
+    objective: str
+    value: float
+    effective_capacity: float
+    height_range: float
+    evaluations: int
+    starts: int
 
 
 #: Every output documented in docs/outputs.md, by its heading there.

@@ -525,7 +525,7 @@ def cmd_evolve(args):
         c=result.c,
         mass=result.mass,
         poured=result.poured,
-        mass_error=(result.mass - result.poured) / result.poured if result.poured else 0.0,
+        mass_error=(result.mass + _outflow(result) - result.poured) / result.poured if result.poured else 0.0,
         nodes=len(result.points),
         discretisation=result.meta["discretisation"],
         out=args.out,
@@ -577,6 +577,11 @@ def cmd_compare(args):
         return
     summary = compare(case)
     _print(summary, args.json, f"comparison for {args.case}")
+
+
+def _outflow(result):
+    """The mass that left through open edges (0 in a closed silo: every part a wall)."""
+    return float(sum(((result.meta.get("steady") or {}).get("outflow") or {}).values()))
 
 
 def cmd_steady(args):

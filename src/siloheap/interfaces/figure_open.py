@@ -44,13 +44,13 @@ def bay_case(h=0.05):
     })  # fmt: skip
 
 
-def bunker_case(h=0.05):
+def bunker_case(h=0.1):
     """A round bunker with a gate between −15° and 15° and a central inlet."""
     return Case.from_dict({
         "title": "bunker with a gate", "silo": {"shape": "disk", "radius": 1.0},
         "boundary": {"open": [{"angles": [-15.0, 15.0]}]},
         "source": [{"kind": "ball", "center": [0.0, 0.0], "radius": 0.2, "intensity": 2.0}], "grid": {"h": h},
-        "evolution": {"t_max": 400.0},
+        "evolution": {"t_max": 1000.0},
     })  # fmt: skip
 
 
@@ -90,7 +90,7 @@ def figure_bay(out, quick=False):
 
 def figure_bunker(out, quick=False):
     """A round bunker with a gate and a central inlet: the evolution's steady state."""
-    case = bunker_case(0.2 if quick else 0.05)
+    case = bunker_case(0.2 if quick else 0.1)
     if quick:
         case = case.replace(evolution=case.evolution.replace(t_max=5.0))
     return _figure(case, "fig_bunker.png", out, "evolve")

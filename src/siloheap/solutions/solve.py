@@ -48,6 +48,7 @@ def similarity(case, method="fe", **options):
     from .scaling import scaled_similarity  # sources far from unit size: f/λ solved, (U, λV, λc) returned
 
     check_inlets_on_mesh(case.source, case.h)
+
     if method == "fe":
         from .true import solve_true_similarity
 

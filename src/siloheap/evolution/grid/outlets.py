@@ -25,7 +25,13 @@ In the semi-implicit update the outflow takes the exchange's place at open nodes
 implicit in the outflow (v ≥ 0 at any Δt) and conservative: the mass that leaves in the
 step is Δt Σ_i o_i v_i^{n+1} |cell_i|, exactly what v loses to the open faces, recorded
 per open part (:attr:`Outlets.rate`). :class:`OpenGridStepper` is the grid's stepper with
-these terms, on the numpy step (:func:`~siloheap.evolution.grid.scheme.step_numpy`).
+these terms: the numpy step (:func:`~siloheap.evolution.grid.scheme.step_numpy` with
+``outlets``), or with the compiled backend the compiled step of the walled grid followed
+by :meth:`Outlets.correct`, which gives the open nodes their update — the compiled step
+leaves v^{n+1} = (v + Δt(G + f))/(1 + Δt e) there, so v + Δt(G + f) is v^{n+1}(1 + Δt e)
+with the exchange e recomputed at those nodes alone, and the open update divides it by
+1 + Δt o instead — and recomputes the step's statistics (tests compare it with the numpy
+step to round-off).
 
 References
 ----------
@@ -38,9 +44,11 @@ import numpy as np
 
 from ...discretisations.grid import Grid
 from ...problem.openings import Boundary
+from ...problem.options import SLOPES
+from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, V_MAX, V_MIN
 from .stepper import GridStepper
 
-__all__ = ["Outlets", "OpenGridStepper"]
+__all__ = ["Outlets", "OpenGridStepper", "compiled_open_step"]
 
 
 class Outlets:
@@ -102,6 +110,18 @@ class Outlets:
         self.n = grid.n_active
         self.rate = np.zeros(len(self.labels))
         self._sigma = np.zeros(len(self.node))
+        self.index = grid.index
+        self.mask = grid.mask
+        # The open nodes' neighbours among the active nodes, (west, east, south, north); −1: none.
+        number = np.full(nx * ny, -1)
+        number[grid.index] = np.arange(grid.n_active)
+        flat_nodes = grid.index[self.nodes]
+        row, col = flat_nodes // nx, flat_nodes % nx
+        self.neighbours = []
+        for dr, dc in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+            r, c = row + dr, col + dc
+            inside = (r >= 0) & (r < ny) & (c >= 0) & (c < nx)
+            self.neighbours.append(np.where(inside, number[np.clip(r, 0, ny - 1) * nx + np.clip(c, 0, nx - 1)], -1))
 
     def __len__(self):
         return len(self.node)
@@ -132,12 +152,78 @@ class Outlets:
         return du
 
 
+    def _exchange_at_nodes(self, u, alpha, gamma, slope, inv_h):
+        """e = γ(α − |Du|) at the open nodes as the walled step computes it (u at the active nodes)."""
+        g2 = 0.0
+        un = u[self.nodes]
+        for (lower, upper), h_inv in zip((self.neighbours[:2], self.neighbours[2:]), inv_h):
+            minus = np.where(lower >= 0, (un - u[np.maximum(lower, 0)]) * h_inv, 0.0)  # D⁻u, 0 across a wall
+            plus = np.where(upper >= 0, (u[np.maximum(upper, 0)] - un) * h_inv, 0.0)  # D⁺u
+            if slope == "godunov":
+                g = np.maximum(np.maximum(np.where(lower >= 0, minus, -np.inf), np.where(upper >= 0, -plus, -np.inf)), 0.0)
+            else:
+                g = np.maximum(np.abs(minus), np.abs(plus))
+            g2 = g2 + g * g
+        return gamma * (alpha - np.sqrt(g2))
+
+    def correct(self, u, v, u_out, v_out, params, stats, inv_ext_x, inv_ext_y):
+        """Turn a step of the walled grid into the open one: the open nodes' update, the outflow, the statistics.
+
+        Parameters
+        ----------
+        u, v : ndarray, shape (Ny, Nx)
+            The state the step started from.
+        u_out, v_out : ndarray, shape (Ny, Nx)
+            The walled step's result, corrected in place.
+        params, stats, inv_ext_x, inv_ext_y
+            As for :func:`~siloheap.evolution.grid.scheme.step_numpy`; the rows of
+            ``stats`` other than the outflow rate are recomputed.
+        """
+        from .kernels import SLOPE
+
+        inv_hx, inv_hy, alpha, beta, gamma, dt = params[:6]
+        slope = SLOPES[int(params[SLOPE])]
+        un = u.reshape(-1)[self.index]
+        flat = self.index[self.nodes]
+        e = self._exchange_at_nodes(un, alpha, gamma, slope, (inv_hx, inv_hy))
+        supply = v_out.reshape(-1)[flat] * (1.0 + dt * e)  # v + Δt(G + f)
+        o = self.outflow_rate(un, alpha, beta)[self.nodes]
+        v_out.reshape(-1)[flat] = supply / (1.0 + dt * o)
+        u_out.reshape(-1)[flat] = u.reshape(-1)[flat]
+        self._beta = beta
+        self.drain(np.zeros(self.n), v_out.reshape(-1)[self.index], dt)
+        m = self.mask
+        du = np.where(m, u_out - u, 0.0)
+        rows = stats[:-1]
+        rows[:, DU_MIN] = np.where(m, du, np.inf).min(axis=1)
+        rows[:, DU_MAX] = np.where(m, du, -np.inf).max(axis=1)
+        rows[:, DU_SUM] = du.sum(axis=1)
+        rows[:, V_MIN] = np.where(m, v_out, np.inf).min(axis=1)
+        rows[:, V_MAX] = np.where(m, v_out, -np.inf).max(axis=1)
+        rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_out) & np.isfinite(u_out))).any(axis=1)
+        rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+        from .scheme import _reduce_rows_numpy
+
+        _reduce_rows_numpy(stats)
+
+
+def compiled_open_step(kernel, outlets):
+    """A step with the signature of ``step_numpy``: the compiled walled ``kernel``, then :meth:`Outlets.correct`."""
+
+    def step(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+        kernel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
+        outlets.correct(u, v, u_out, v_out, params, stats, inv_ext_x, inv_ext_y)
+
+    return step
+
+
 class OpenGridStepper(GridStepper):
     """The grid's stepper on a silo with open parts: :class:`GridStepper` with :class:`Outlets`.
 
     The step is the numpy step of the scheme with the open faces' terms
-    (:func:`~siloheap.evolution.grid.scheme.step_numpy` with ``outlets``), one step at a
-    time (no compiled blocks) whatever the backend.
+    (:func:`~siloheap.evolution.grid.scheme.step_numpy` with ``outlets``), or with the
+    compiled backend the compiled walled step and :meth:`Outlets.correct`
+    (:func:`compiled_open_step`), one step at a time (no blocks), on one thread.
 
     Attributes
     ----------
@@ -153,7 +239,11 @@ class OpenGridStepper(GridStepper):
         super().__init__(case.replace(boundary=Boundary()), options)
         self.grid = Grid(case.silo, case.h)
         self.outlets = Outlets(self.grid)
-        self.kernel = partial(step_numpy, outlets=self.outlets)
+        options = case.evolution if options is None else options
+        if options.backend == "numpy":
+            self.kernel = partial(step_numpy, outlets=self.outlets)
+        else:
+            self.kernel = compiled_open_step(self._kernels.numba_step((1, 1)), self.outlets)
         self.policy = None
         self.block_steps = 1
 

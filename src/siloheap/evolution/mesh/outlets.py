@@ -16,7 +16,9 @@ the node is an *open node* and carries the open edge's condition, as on the grid
 The outflow is implicit in the exchange's place, v_i ← (v_i + Δt(G_i + f_i))/(1 + Δt o_i),
 o_i = β σ_i L_i/|C_i|: v ≥ 0 at any Δt, and the mass that leaves in a step is Δt Σ o_i
 v_i^{n+1} |C_i|, recorded per open part. :class:`OpenMeshStepper` is the mesh's stepper
-with these terms, on the numpy step.
+with these terms: the numpy step with ``outlets``, or with the compiled backend the
+compiled walled step and :meth:`MeshOutlets.correct` (the open nodes' v + Δt(G + f)
+recovered as v^{n+1}(1 + Δt e), then divided by 1 + Δt o; the statistics recomputed).
 
 References
 ----------
@@ -28,9 +30,10 @@ from functools import partial
 import numpy as np
 
 from ...problem.openings import Boundary
+from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, V_MAX, V_MIN
 from .stepper import MeshStepper
 
-__all__ = ["MeshOutlets", "OpenMeshStepper"]
+__all__ = ["MeshOutlets", "OpenMeshStepper", "compiled_open_step"]
 
 
 class MeshOutlets:
@@ -91,11 +94,38 @@ class MeshOutlets:
         return du
 
 
+    def correct(self, u, v, u_out, v_out, arrays, alpha, beta, gamma, dt, stats):
+        """Turn a step of the walled mesh into the open one: the open nodes' update, the outflow, the statistics."""
+        from .kernels import slope_numpy
+
+        e = gamma * (alpha - slope_numpy(u, arrays)[self.nodes])
+        supply = v_out[self.nodes] * (1.0 + dt * e)  # v + Δt(G + f)
+        o = self.exchange(np.zeros(len(u)), u, alpha, beta, arrays)[self.nodes]
+        v_out[self.nodes] = supply / (1.0 + dt * o)
+        u_out[self.nodes] = u[self.nodes]
+        self.drain(np.zeros(len(u)), v_out)
+        du = u_out - u
+        stats[DU_MIN], stats[DU_MAX], stats[DU_SUM] = du.min(), du.max(), du.sum()
+        stats[V_MIN], stats[V_MAX] = v_out.min(), v_out.max()
+        stats[NOT_FINITE] = float(not (np.all(np.isfinite(v_out)) and np.all(np.isfinite(u_out))))
+        stats[DU_VOLUME] = (du * arrays.volume).sum()
+
+
+def compiled_open_step(kernel, outlets):
+    """A step with the signature of the mesh's ``step_numpy``: the compiled walled ``kernel``, then :meth:`MeshOutlets.correct`."""
+
+    def step(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
+        kernel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
+        outlets.correct(u, v, u_out, v_out, arrays, alpha, beta, gamma, dt, stats)
+
+    return step
+
+
 class OpenMeshStepper(MeshStepper):
     """The mesh's stepper on a silo with open parts: :class:`MeshStepper` with :class:`MeshOutlets`.
 
-    One numpy step at a time whatever the backend (the compiled mesh kernel has no open
-    edges yet).
+    The numpy step with ``outlets``, or with the compiled backend the compiled walled step
+    and :meth:`MeshOutlets.correct` (:func:`compiled_open_step`), on one thread.
 
     Attributes
     ----------
@@ -112,5 +142,9 @@ class OpenMeshStepper(MeshStepper):
         self.mesh = mesh_silo(case.silo, case.h)
         self.dual = DualMesh.from_mesh(self.mesh)
         self.outlets = MeshOutlets(self.dual)
-        self.kernel = partial(step_numpy, outlets=self.outlets)
+        options = case.evolution if options is None else options
+        if options.backend == "numpy":
+            self.kernel = partial(step_numpy, outlets=self.outlets)
+        else:
+            self.kernel = compiled_open_step(self._kernels.numba_step(1), self.outlets)
         self.policy = None
