@@ -526,3 +526,32 @@ def test_numba_num_threads_0_is_bad_input(tmp_path, write_case):
         capture_output=True, text=True, timeout=120, env={**os.environ, "NUMBA_NUM_THREADS": "0"},
     )  # fmt: skip
     assert out.returncode == 2 and out.stderr.startswith("siloheap: error: NUMBA_NUM_THREADS:")
+
+
+def test_a_numerical_failure_is_exit_1_and_a_warning_one_line(monkeypatch, capsys, tmp_path, write_case):
+    """A solver's RuntimeError (Newton not converging) is exit 1 with one line; library warnings one line at most."""
+    import warnings
+
+    from siloheap.interfaces import cli
+
+    case = write_case('[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "uniform"\nintensity = 1.0\n'
+                      '[grid]\nh = 0.1\n')  # fmt: skip
+
+    def failing(args):
+        raise RuntimeError("Newton did not converge in 50 iterations")
+
+    def warning(args):
+        for _ in range(3):
+            warnings.warn("overflow encountered in multiply", RuntimeWarning)
+        print("{}")
+
+    monkeypatch.setitem(cli.COMMANDS, "check", failing)
+    assert cli.main(["check", str(case)]) == cli.EXIT_FAILED
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Newton did not converge" in err[0]
+    monkeypatch.setitem(cli.COMMANDS, "check", warning)
+    assert cli.main(["check", str(case)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == "{}\n"
+    line = "siloheap: warning: RuntimeWarning: overflow encountered in multiply (and 2 more)"
+    assert captured.err.strip().splitlines() == [line]

@@ -22,6 +22,11 @@ __all__ = ["main"]
 #: Exit statuses (documented in the README).
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_IO, EXIT_UNSTABLE = 0, 1, 2, 3, 4
 EXIT_INTERNAL = 70
+#: Exceptions that report a numerical failure on the case (exit 1, one line): Newton or
+#: an iterative solver that does not converge, an exactly singular factorisation
+#: (RuntimeError, scipy's ArpackNoConvergence among them), a floating-point trap or
+#: overflow. (A ZeroDivisionError stays an internal error: the code divided by zero.)
+NUMERICAL_FAILURES = (RuntimeError, FloatingPointError, OverflowError)
 #: Intensities of ``stability --scan``.
 SCAN_POINTS = 13
 #: Seconds between checkpoints when --checkpoint-every is not given.
@@ -357,7 +362,8 @@ def _json(data):
 
     text = json.dumps(clean(data, ""), indent=2, default=_json_default, allow_nan=False)
     if bad:
-        _error(f"siloheap: warning: not finite, written as null: {', '.join(bad[:5])}" + (" ..." if len(bad) > 5 else ""))
+        more = " ..." if len(bad) > 5 else ""
+        _error(f"siloheap: warning: not finite, written as null: {', '.join(bad[:5])}{more}")
     return text
 
 
@@ -825,10 +831,33 @@ def _error(line):
     stream = sys.stderr
     if stream is None:
         return
+    _error.lines += 1
     try:
         print(line, file=stream, flush=True)
     except (OSError, ValueError):
         pass
+
+
+_error.lines = 0
+
+
+def _run_warned(command, args):
+    """Run a command with Python's warnings caught: at most one line for them, and only if nothing else was said.
+
+    A library's warning (numpy's overflow, scipy's singular matrix) would otherwise add
+    its own lines — text and source line — to standard error, which carries one line.
+    """
+    import warnings
+
+    before = _error.lines
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        status = command(args) or EXIT_OK
+    if caught and _error.lines == before:
+        first = caught[0]
+        more = f" (and {len(caught) - 1} more)" if len(caught) > 1 else ""
+        _error(f"siloheap: warning: {first.category.__name__}: {str(first.message).splitlines()[0]}{more}")
+    return status
 
 
 def _check_thread_variable(value):
@@ -870,7 +899,7 @@ def main(argv=None):
         _check_thread_variable(os.environ.get("NUMBA_NUM_THREADS"))
         if getattr(args, "no_memory_check", False):
             os.environ[environment.NO_MEMORY_CHECK] = "1"
-        return COMMANDS[args.command](args) or EXIT_OK
+        return _run_warned(COMMANDS[args.command], args)
     except CaseError as exc:
         _error(f"siloheap: error: {exc}")
         return EXIT_BAD_INPUT
@@ -891,6 +920,14 @@ def main(argv=None):
     except MemoryError:
         _error("siloheap: error: out of memory (try a coarser grid.h)")
         return EXIT_IO
+    except NUMERICAL_FAILURES as exc:  # a solver that does not converge, a singular system: the case, not the code
+        if debug:
+            raise
+        if isinstance(exc, (NotImplementedError, RecursionError)):  # RuntimeErrors that are the code's
+            _error(f"siloheap: internal error: {type(exc).__name__}: {exc} (SILOHEAP_DEBUG=1 shows where)")
+            return EXIT_INTERNAL
+        _error(f"siloheap: the computation failed: {type(exc).__name__}: {exc}")
+        return EXIT_FAILED
     except Exception as exc:
         if debug:
             raise
