@@ -232,6 +232,40 @@ def test_the_compiled_open_mesh_step_equals_the_numpy_step():
     assert len(outlets.labels) == 1 and ra[0] > 0
 
 
+@pytest.mark.parametrize(
+    "silo, opened",
+    [
+        ({"shape": "interval", "length": 1.0}, ["left", "right"]),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"]),
+        ({"shape": "rectangle", "size": [1.0, 1.0]}, ["left", "bottom"]),
+    ],
+)
+def test_the_open_jacobian_equals_central_differences(silo, opened):
+    """OpenSemiDiscrete (stepper.linearisation on an open grid): the Jacobian of the rate with its
+    open faces equals central differences of the rate on smooth states whose slopes to the open
+    edges are steeper than α (so that ∂o/∂u acts), to 1e-9 of its largest entry."""
+    from siloheap.evolution.loop import make_stepper
+
+    c = case(silo, opened, 0.1)
+    lin = make_stepper(c, c.evolution).linearisation()
+    pts = lin.semi.grid.points
+    if pts.shape[1] == 1:
+        x = pts[:, 0]
+        u = 1.4 * np.minimum(x, 1 - x) + 0.01 * np.sin(3 * x)
+    else:
+        x, y = pts.T
+        u = 1.3 * (x + y) + 0.02 * np.sin(2 * x) * np.cos(y)
+    u[lin.open] = 0.0
+    v = 0.3 + 0.1 * np.cos(pts.sum(axis=1))
+    state = np.concatenate([u, v])
+    J = lin.jacobian(state).toarray()
+    eps = 1e-6
+    numeric = np.column_stack([(lin.rate_vector(state + eps * e) - lin.rate_vector(state - eps * e)) / (2 * eps)
+                               for e in np.eye(len(state))])  # fmt: skip
+    assert np.abs(J - numeric).max() <= 1e-9 * np.abs(J).max()
+    assert lin._outflow_derivative(u)[1].nnz > 0
+
+
 def test_a_compiled_open_run_reaches_the_numpy_runs_steady_state():
     """The bay to its steady state with both backends: the same stop, u and v within 1e-9, mass to 1e-12."""
     c = case({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], 0.05, tol=1e-5, t_max=80.0)

@@ -48,7 +48,7 @@ from ...problem.options import SLOPES
 from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, V_MAX, V_MIN
 from .stepper import GridStepper
 
-__all__ = ["Outlets", "OpenGridStepper", "compiled_open_step"]
+__all__ = ["Outlets", "OpenGridStepper", "OpenSemiDiscrete", "compiled_open_step"]
 
 
 class Outlets:
@@ -207,6 +207,73 @@ class Outlets:
         _reduce_rows_numpy(stats)
 
 
+class OpenSemiDiscrete:
+    r"""The scheme's rate with open faces on the active nodes, and its Jacobian.
+
+    At an open node R_u = 0 (u held) and R_v = G + f − o v, o = β Σ_F σ_F |F|/|cell|,
+    σ_F = max(s_F, α), s_F = (u_in − u_node)/h; elsewhere the rate of
+    :class:`~siloheap.evolution.grid.scheme.SemiDiscrete`. The Jacobian is that of the
+    walled scheme with the open nodes' rows replaced: ∂o/∂u_in = β|F|/(h|cell|) = −∂o/∂u_node
+    where s_F > α (half of it where s_F ties with α within the scheme's TIE_RTOL·α, 0 below).
+
+    Parameters
+    ----------
+    semi : siloheap.evolution.grid.scheme.SemiDiscrete
+        The walled system on the same grid.
+    outlets : Outlets
+    """
+
+    def __init__(self, semi, outlets):
+        self.semi, self.outlets = semi, outlets
+        self.n = semi.n
+        self.open = np.zeros(semi.n, dtype=bool)
+        self.open[outlets.nodes] = True
+
+    def rate_vector(self, x, f_scale=1.0):
+        """R(x) for the state vector x = (u, v), shape (2n,)."""
+        semi, out = self.semi, self.outlets
+        u, v = semi.split(x)
+        ev = semi.exchange(u) * v
+        ov = out.outflow_rate(u, semi.alpha, semi.beta) * v
+        g = semi.transport(u, v) + f_scale * semi.f_nodes
+        ru = np.where(self.open, 0.0, ev)
+        rv = g - np.where(self.open, ov, ev)
+        return np.concatenate([ru, rv])
+
+    def _outflow_derivative(self, u):
+        """o(u) and ∂o/∂u (sparse n × n)."""
+        import scipy.sparse as sp
+
+        semi, out = self.semi, self.outlets
+        o = out.outflow_rate(u, semi.alpha, semi.beta)
+        up = np.where(out.inner >= 0, u[np.maximum(out.inner, 0)], u[out.node])
+        s = (up - u[out.node]) / out.h
+        tol = semi.tol
+        weight = np.where(s > semi.alpha + tol, 1.0, np.where(s < semi.alpha - tol, 0.0, 0.5))
+        weight = np.where(out.inner >= 0, weight, 0.0)
+        c = semi.beta * out.coef * weight / out.h
+        rows = np.concatenate([out.node, out.node])
+        cols = np.concatenate([np.maximum(out.inner, 0), out.node])
+        return o, sp.csr_matrix((np.concatenate([c, -c]), (rows, cols)), shape=(self.n, self.n))
+
+    def jacobian(self, x):
+        """∂R/∂x at the state vector x = (u, v), sparse (2n × 2n)."""
+        import scipy.sparse as sp
+
+        semi = self.semi
+        u, v = semi.split(x)
+        A, B = semi.parts(u, v)
+        e, D = semi._exchange_derivative(u)
+        o, dO = self._outflow_derivative(u)
+        keep = sp.diags((~self.open).astype(float))
+        only = sp.diags(self.open.astype(float))
+        n = self.n
+        A_u, A_v, B_u, B_v = A[:n], A[n:], B[:n], B[n:]
+        A_v = A_v + only @ (sp.diags(v) @ D) - only @ (sp.diags(v) @ dO)
+        B_v = B_v + only @ sp.diags(e) - only @ sp.diags(o)
+        return sp.bmat([[keep @ A_u, keep @ B_u], [A_v, B_v]]).tocsc()
+
+
 def compiled_open_step(kernel, outlets):
     """A step with the signature of ``step_numpy``: the compiled walled ``kernel``, then :meth:`Outlets.correct`."""
 
@@ -248,5 +315,8 @@ class OpenGridStepper(GridStepper):
         self.block_steps = 1
 
     def linearisation(self, t=0.0):
-        """None: the open grid has no Jacobian here (and no similarity state)."""
-        return None
+        """The rate with the open faces and its Jacobian (:class:`OpenSemiDiscrete`); None for a
+        scheme without a Jacobian. There is no similarity state to linearise about: the steady
+        state is R = 0."""
+        semi = super().linearisation(t)
+        return None if semi is None else OpenSemiDiscrete(semi, self.outlets)
