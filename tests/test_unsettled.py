@@ -141,7 +141,7 @@ h = {h}
 
 @pytest.mark.slow
 def test_the_issues_cylinder_ripples_about_the_radial_similarity_solution(tmp_path, write_case, capsys):
-    """Issue 22's case at h = 0.0125 (24650 mesh nodes, about 4 minutes) with --unsettled
+    """Issue 22's case at h = 0.0125 (24650 mesh nodes, 2–5 minutes on a shared machine) with --unsettled
     statistics: exit 0, regime "oscillating", the mean heap within 2e-3 of U's height of the
     exact radial similarity solution (measured 1.6e-3: the scheme's O(h), as a settled run's),
     v̄ within 3 % of V (measured 1.9 %), and the leading orders of the wall spectrum among the

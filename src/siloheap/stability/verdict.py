@@ -20,6 +20,7 @@ docs/stability.md §6–§7.
 import time
 
 from ..errors import CaseError
+from ..evolution.trackers import STABILITY_CHECK_MAX_NODES
 
 __all__ = ["continuum_verdict", "run_verdict", "statement", "VERDICT_CELLS", "VERDICT_ORDERS", "VERDICT_BUDGET"]
 
@@ -88,10 +89,16 @@ def run_verdict(case, result):
         verdict = {"checked": False, "reason": f"no continuum verdict: {exc}"}
     if verdict is not None:
         return verdict
-    check = (result.meta or {}).get("stability") or {}
+    meta = result.meta or {}
+    check = meta.get("stability") or {}
     if check.get("checked"):
         return {"checked": True, "source": "jacobian", "stable": check["sigma"] <= 0, **check}
-    reason = check.get("reason") or "the run's discretisation gives no Jacobian"
+    if meta.get("discretisation") == "mesh":
+        reason = "no continuum operator for this silo or source, and the mesh scheme has no Jacobian"
+    elif len(result.points) > STABILITY_CHECK_MAX_NODES:
+        reason = f"more than {STABILITY_CHECK_MAX_NODES} nodes: `siloheap stability CASE` checks the grid's Jacobian"
+    else:
+        reason = "no continuum operator, and this scheme has no Jacobian"
     return {"checked": False, "reason": f"not checked: {reason}"}
 
 
