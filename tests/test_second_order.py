@@ -139,10 +139,10 @@ def table1_states():
 
 def test_table1_similarity_state_is_second_order(table1_states):
     """Table 1 case, the discrete similarity state against the exact one at the nodes: ‖U − u‖∞ at
-    fitted order ≥ 1.8 and ‖V − v‖∞ at ≥ 1.5 over h = 0.01 … 0.00125 (measured 2.01 and 1.97:
-    U 1.92e-5, 4.85e-6, 1.18e-6, …; V 1.59e-5, 4.10e-6, 1.05e-6, …), and ‖V − v‖∞ at h = 0.01 at
-    least 10× below the first-order scheme's 4.50e-4 (measured 1.59e-5, 28×). Newton's residual
-    below 1e-10 c."""
+    fitted order ≥ 1.8 and ‖V − v‖∞ at ≥ 1.5 over h = 0.01 … 0.00125 (measured 2.02 and 1.59:
+    U 1.81e-5, 4.57e-6, 1.11e-6, 2.73e-7; V 1.60e-5, 4.12e-6, 1.20e-6, 6.08e-7), and ‖V − v‖∞ at
+    h = 0.01 at least 10× below the first-order scheme's 4.50e-4 (measured 1.60e-5, 28×). Newton's
+    residual below 1e-10 c."""
     hs = np.log([row["h"] for row in table1_states])
     for key, order in (("U_err", 1.8), ("V_err", 1.5)):
         slope = np.polyfit(hs, np.log([row[key] for row in table1_states]), 1)[0]
@@ -156,8 +156,8 @@ def test_table1_similarity_state_is_second_order(table1_states):
 
 def test_the_evolution_settles_at_the_second_order_state():
     """The second-order step, run by the evolution loop with the unchanged stop rule (tol 1e-5) on
-    the Table 1 case at h = 0.02, stops at similarity (no limiter chatter: measured t = 42.4, 1565
-    steps; the first-order run 39.4, 1459 steps), mass balanced to 1e-12, v ≥ 0 throughout, at the
+    the Table 1 case at h = 0.02, stops at similarity (no chatter of the weights: the first-order
+    run stops at t = 39.4 after 1459 steps), mass balanced to 1e-12, v ≥ 0 throughout, at the
     second-order scheme's discrete similarity state within the stop rule's accuracy (max|u − U| below
     20 tol max U, measured 5e-7 relative)."""
     case = table1_case(0.02, tol=1e-5, backend="numpy")
@@ -179,7 +179,7 @@ def test_second_order_critical_intensity_of_the_1d_box():
     """The 1D box [0.4, 0.6], α = β = γ = 1: c* of the second-order scheme's own linearisation at
     h = 0.01 within 2e-3 of the continuum's 0.1794 (measured 0.17949: 9e-5 away, the continuum's own
     extrapolation error is ±1e-4; the first-order scheme's is 0.1880), and the same at h = 0.02
-    (measured 0.17951) to 1e-4."""
+    (measured 0.17954) to 1e-4."""
     results = {}
     for h in (0.02, 0.01):
         case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=h)

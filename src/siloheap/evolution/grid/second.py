@@ -40,7 +40,7 @@ with two of its pieces raised to second order and the third kept:
   :func:`limiter`) v is flattened at its corners (measured: V first order at the
   source's edges, 3.8e-5 at h = 0.01 but only 9.9e-6 at 0.005); without ε the weights
   make the similarity state linearly unstable (measured: σ = +2.38 at h = 0.01, a grid
-  mode, and the run never settles); with ε = 0.5 h/L the Jacobian's leading eigenvalue is
+  mode, and the run never settles); with ε = h/L the Jacobian's leading eigenvalue is
   the first-order scheme's within 4 % (−0.151 against −0.156 at h = 0.01) and the run
   settles.
 
@@ -119,10 +119,12 @@ WALL_HALF = 0.75
 #: stencils are smooth: 1/3, so that the difference is third order there (WENO3's).
 OUTER = 1.0 / 3.0
 #: The smoothness indicators of v's reconstruction are raised by (ε v)², ε = SMOOTH_V h/L,
-#: so that second differences of v below ε v leave the weights at Fromm's (measured at
-#: h = 0.01: 0 makes the similarity state unstable, σ = +2.38; 0.3, 0.5 and 1 keep it
-#: stable with V second order; 3 makes V first order at the source's edges).
-SMOOTH_V = 0.5
+#: so that second differences of v below ε v leave the weights at Fromm's. Measured: 0
+#: makes the 1D similarity state unstable (σ = +2.38 at h = 0.01); 0.5 keeps 1D stable
+#: but not the square with a central ball (σ = +0.77 at h = 0.05, +1.40 at 0.025, runs
+#: end unstable); 1 keeps both stable (σ = −0.131 on the square at h = 0.05) with V at
+#: fitted order 1.59 in 1D; 3 makes V first order at the source's edges.
+SMOOTH_V = 1.0
 
 
 # ---------------------------------------------------------------------------------------

@@ -114,7 +114,9 @@ def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, be
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _stage(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u_new, v_new, out, work):
+def _stage(
+    u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u_new, v_new, out, work
+):  # fmt: skip
     """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v)."""
     e = work[3]
     supply = work[4]
