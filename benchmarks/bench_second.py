@@ -1,0 +1,96 @@
+"""Benchmark of the second-order grid scheme: the wall time to a given accuracy, second vs first order.
+
+    python benchmarks/bench_second.py [--target 1e-3] [--fine 0.005]
+
+The unit square with a central ball (f = 1 on B((0.5, 0.5), 0.1), α = β = γ = 1) and the
+paper's Table 1 case in 1D (f = 0.1 on [0.45, 0.55]). For each scheme (the first-order
+``conservative`` and ``second``) the evolution from the empty silo runs, under the stop rule
+at tol = 1e-5, on grids h = 1/10, 1/20, 1/40, … until its stopped state is within the target
+of the reference — the true finite elements on a fine mesh (square), the exact solution (1D)
+— in max norm of U (min U = 0); the wall time of that run, its h, its steps and stopping
+time are printed, and the ratio first/second of the wall times. The compiled kernels are
+compiled before the clock starts. Expected run time: a few minutes (the square's reference
+takes most of it).
+
+Every figure is measured in this run, on this machine; run it on a quiet machine.
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+import siloheap as sh
+from siloheap.analyses.compare import fe_at_points
+from siloheap.solutions.exact import exact_at
+
+SCHEMES = ("conservative", "second")
+SPACINGS = (1 / 10, 1 / 20, 1 / 40, 1 / 80, 1 / 160)
+SPACINGS_1D = (1 / 25, 1 / 50, 1 / 100, 1 / 200, 1 / 400, 1 / 800)
+TOL = 1e-5
+
+
+def square(h, scheme):
+    options = sh.EvolutionOptions(tol=TOL, scheme=scheme, t_max=2000.0)
+    return sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=h, evolution=options)
+
+
+def interval(h, scheme):
+    options = sh.EvolutionOptions(tol=TOL, scheme=scheme, t_max=2000.0)
+    return sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=h, evolution=options)
+
+
+def error(run, reference):
+    """‖U − u‖∞ at the run's nodes, both with min 0; reference(points) gives U there."""
+    u = np.asarray(run.profile, dtype=float)
+    U = reference(run.points)
+    return float(np.abs((u - u.min()) - (U - np.nanmin(U))).max())
+
+
+def to_accuracy(make_case, spacings, scheme, reference, target):
+    """The first h of spacings whose stopped run is within target: (h, seconds, error, run) or None."""
+    for h in spacings:
+        case = make_case(h, scheme)
+        start = time.perf_counter()
+        run = sh.evolve(case)
+        seconds = time.perf_counter() - start
+        err = error(run, reference)
+        print(f"    {scheme:>12s} h = {h:<8.4g} error {err:.3e}  t_stop {run.t:7.2f}  {run.steps:7d} steps  "
+              f"{seconds:7.2f} s  {run.meta['stop']}", flush=True)  # fmt: skip
+        if err <= target:
+            return h, seconds, err, run
+    return None
+
+
+def compare(name, make_case, spacings, reference, target):
+    print(f"{name}: wall time to ‖U − u‖∞ ≤ {target:g}")
+    found = {scheme: to_accuracy(make_case, spacings, scheme, reference, target) for scheme in SCHEMES}
+    first, second = found["conservative"], found["second"]
+    if first is None or second is None:
+        print("  not reached by one of the schemes on these grids")
+        return
+    print(f"  first order h = {first[0]:.4g}: {first[1]:.2f} s; second order h = {second[0]:.4g}: {second[1]:.2f} s; "
+          f"ratio first/second = {first[1] / second[1]:.1f}")  # fmt: skip
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--target", type=float, default=1e-3, help="‖U − u‖∞ to reach (default 1e-3)")
+    parser.add_argument("--target-1d", type=float, default=1e-5, help="the same in 1D (default 1e-5)")
+    parser.add_argument("--fine", type=float, default=0.005, help="the reference mesh's h (default 0.005)")
+    args = parser.parse_args()
+    for scheme in SCHEMES:  # compile before timing
+        sh.evolve(square(0.25, scheme))
+        sh.evolve(interval(0.1, scheme))
+    start = time.perf_counter()
+    fe = sh.similarity(sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.1, 1.0)], h=args.fine),
+                       "fe")  # fmt: skip
+    print(f"reference: true finite elements at h = {args.fine:g} ({len(fe.points)} nodes), "
+          f"{time.perf_counter() - start:.1f} s")  # fmt: skip
+    compare("square", square, SPACINGS, lambda points: fe_at_points(fe, points)[0], args.target)
+    exact_case = interval(0.01, "conservative")
+    compare("1D Table 1 case", interval, SPACINGS_1D, lambda points: exact_at(exact_case, points)[0], args.target_1d)
+
+
+if __name__ == "__main__":
+    main()
