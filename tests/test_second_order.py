@@ -225,3 +225,23 @@ def test_compiled_step_is_the_numpy_step(silo):
     np.testing.assert_allclose(np.array(stats_nb), np.array(stats_np), rtol=1e-12, atol=1e-14 * scale)
     inactive = ~grid.mask
     assert np.array_equal(u_nb[inactive], u[inactive]) and np.array_equal(v_nb[inactive], v[inactive])
+
+
+def test_scheme_second_in_the_evolution_table():
+    """``scheme = "second"`` runs the compiled second-order step on the grid: the Table 1 case at
+    h = 0.01 (tol 1e-5) stops at similarity with ‖V − v‖∞ against the exact V below 4.5e-5 (measured
+    1.59e-5; first order 4.50e-4), the stepper's linearisation is the second-order rate; the
+    second-order scheme with the paper's slope, and on the triangulation, are refused."""
+    case = table1_case(0.01, tol=1e-5, scheme="second")
+    evolution = sh.Evolution(case)
+    assert isinstance(evolution.stepper.linearisation(), SecondOrder)
+    result = evolution.run()
+    assert result.converged
+    _, V_ex, _ = exact_at(case, evolution.stepper.grid.points)
+    assert np.abs(evolution.stepper.to_nodes(result.v) - V_ex).max() < 4.5e-5
+    with pytest.raises(sh.CaseError):
+        sh.EvolutionOptions(scheme="second", slope="maxabs")
+    disk = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 1.0)], h=0.2,
+                   evolution=sh.EvolutionOptions(scheme="second"))  # fmt: skip
+    with pytest.raises(sh.CaseError):
+        sh.Evolution(disk)

@@ -12,6 +12,8 @@ from ..errors import CaseError
 __all__ = [
     "EvolutionOptions",
     "TRANSPORTS",
+    "SECOND",
+    "SCHEMES",
     "SLOPES",
     "BACKENDS",
     "DISCRETISATIONS",
@@ -24,6 +26,10 @@ __all__ = [
 #: position of the name here.
 TRANSPORTS = ("conservative", "node")
 SLOPES = ("godunov", "maxabs")
+#: The second-order grid scheme (docs/method.md §5.7): weighted ENO2 slopes, reconstructed
+#: face values and SSP Runge–Kutta 2; the ``scheme`` option is a transport or this.
+SECOND = "second"
+SCHEMES = (*TRANSPORTS, SECOND)
 BACKENDS = ("numba", "numpy")
 #: Where the evolution runs: "auto" takes the Cartesian grid on silos whose walls lie
 #: on grid lines (interval, rectangle, L-shape) and the silo's triangulation elsewhere.
@@ -45,9 +51,10 @@ class EvolutionOptions(schema.Table):
 
     Parameters
     ----------
-    scheme : {"conservative", "node"}
+    scheme : {"conservative", "node", "second"}
         Transport formula: conservative upwind fluxes (default) or the paper's
-        node-based formula (not conservative; for comparison).
+        node-based formula (not conservative; for comparison), both first order; or
+        the second-order scheme on the grid (with the Godunov slope; docs/method.md §5.7).
     slope : {"godunov", "maxabs"}
         |Du| in the exchange term: Godunov/Rouy–Tourin (default) or the paper's
         one-sided difference of larger absolute value.
@@ -95,7 +102,7 @@ class EvolutionOptions(schema.Table):
 
     def __post_init__(self):
         named = {
-            "scheme": TRANSPORTS,
+            "scheme": SCHEMES,
             "slope": SLOPES,
             "backend": BACKENDS,
             "discretisation": DISCRETISATIONS,
@@ -103,6 +110,8 @@ class EvolutionOptions(schema.Table):
         }
         for key, choices in named.items():
             schema.name(getattr(self, key), f"evolution.{key}", choices)
+        if self.scheme == SECOND and self.slope != "godunov":
+            raise CaseError("evolution.slope", f"the second-order scheme has its own Godunov slope (got {self.slope!r})")
         for key in ("tol", "t_max"):
             object.__setattr__(self, key, schema.number(getattr(self, key), f"evolution.{key}"))
         if not self.tol < 1:  # a relative spread: at 1 or more every state "is similar"

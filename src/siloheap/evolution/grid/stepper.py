@@ -11,7 +11,7 @@ import numpy as np
 
 from ...discretisations.grid import Grid
 from ...errors import CaseError
-from ...problem.options import SLOPES, TRANSPORTS
+from ...problem.options import SECOND, SLOPES, TRANSPORTS
 from ..control import rate_for_step
 from ..stats import N_STATS, StepStats
 from ..stepper import Stepper
@@ -141,13 +141,18 @@ class GridStepper(Stepper):
         self._mask = g.mask.astype(np.uint8)
         self._inv_ext = [1.0 / e for e in g.extents]
         self._inv_h = 1.0 / g.h
+        #: Whether this is the second-order scheme (:mod:`siloheap.evolution.grid.second`).
+        self.second = options.scheme == SECOND
         self._params = kernels.step_parameters(
             self._inv_h, self._inv_h, mat.alpha, mat.beta, mat.gamma, 0.0,
-            TRANSPORTS.index(options.scheme), SLOPES.index(options.slope),
+            0 if self.second else TRANSPORTS.index(options.scheme), SLOPES.index(options.slope),
         )  # fmt: skip
         self._stats = np.empty((g.shape[0] + 1, N_STATS))
         self._spans = None
-        if self._compiled(options, g.mask.size, g.shape[0]):
+        if self.second:  # one step at a time, on one thread
+            self.kernel = _second_kernel(g, options.backend, self._inv_ext)
+            self.policy = None
+        elif self._compiled(options, g.mask.size, g.shape[0]):
             self.kernel = kernels.numba_step(g.shape)
             self._spans = kernels.open_spans(self._mask)
             if math.isfinite(self.constant_after):  # blocks once the source is constant
@@ -208,6 +213,10 @@ class GridStepper(Stepper):
         without a Jacobian (:data:`~siloheap.evolution.grid.scheme.LINEARISED`)."""
         from .scheme import LINEARISED, SemiDiscrete
 
+        if self.second:
+            from .second import SecondOrder
+
+            return SecondOrder(self.grid, self.material, self.sources.at(t)[0].copy())
         kernels = self._kernels
         scheme = TRANSPORTS[int(self._params[kernels.TRANSPORT])], SLOPES[int(self._params[kernels.SLOPE])]
         if scheme not in LINEARISED:
@@ -230,6 +239,17 @@ class GridStepper(Stepper):
             "axis_x": g.axes[0],
             "axis_y": g.axes[1] if g.dim == 2 else np.zeros(1),
         }
+
+
+def _second_kernel(grid, backend, inv_ext):
+    """The second-order step of a grid: compiled (:mod:`.second_kernels`) or its numpy twin."""
+    if backend == "numpy":
+        from .second import step_second_numpy
+
+        return step_second_numpy
+    from .second_kernels import second_step
+
+    return second_step(grid.mask, inv_ext[0], inv_ext[1], (grid.h, grid.h))
 
 
 def _steps_taken(block):
