@@ -555,3 +555,16 @@ def test_a_numerical_failure_is_exit_1_and_a_warning_one_line(monkeypatch, capsy
     assert captured.out == "{}\n"
     line = "siloheap: warning: RuntimeWarning: overflow encountered in multiply (and 2 more)"
     assert captured.err.strip().splitlines() == [line]
+
+
+def test_a_similarity_pair_that_overflows_is_refused():
+    """Intensity 1e307 with γ = 0.01: V ≈ c/(γα) = 1e309 is no float — refused naming source, not exit 70."""
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Uniform(1e307)], h=0.25, material=sh.Material(gamma=0.01))
+    _refused(lambda: sh.similarity(case, "fe"), "source")
+
+
+def test_check_takes_a_small_moving_inlet_that_evolve_takes(tmp_path, write_case):
+    """A moving ball of radius 1e-6 (below h/100) has no similarity solution to refuse: check accepts it, as evolve."""
+    case = write_case('[silo]\nshape = "rectangle"\nsize = [1, 1]\n[[source]]\nkind = "ball"\nradius = 1e-6\n'
+                      'intensity = 1.0\npath = [[0, 0.3, 0.3], [5, 0.7, 0.7]]\n[grid]\nh = 0.1\n')  # fmt: skip
+    assert _cli("check", case).returncode == 0

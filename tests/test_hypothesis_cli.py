@@ -89,7 +89,7 @@ def cases(draw):
     silo = {"shape": kind, **silo}
     dim = 1 if kind == "interval" else 2
     inside = inside[:dim]
-    intensity = draw(st.one_of(_decades(-3, 3), _decades(-3, 3), _decades(-320, 320)))
+    intensity = draw(st.one_of(_decades(-3, 3), _decades(-3, 3), _decades(-320, 307)))
     term = draw(st.sampled_from(["uniform", "box", "ball", "point"] if dim == 2 else ["uniform", "box", "point"]))
     size = reach * draw(st.one_of(st.floats(0.05, 0.5), _decades(-9, -1)))
     if term == "uniform":

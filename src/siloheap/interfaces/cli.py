@@ -417,7 +417,8 @@ def cmd_check(args):
     g = Grid(case.silo, case.h)
     stepper = make_stepper(case, case.evolution)
     mesh = mesh_silo(case.silo, case.h)
-    check_inlets_on_mesh(case.source, case.h)
+    if not case.source.time_dependent:  # what similarity would refuse (a moving inlet has no similarity solution)
+        check_inlets_on_mesh(case.source, case.h)
     summary = CheckSummary(
         silo=case.silo.kind,
         dim=case.dim,

@@ -97,6 +97,9 @@ def scaled_similarity(case, solve):
         changes = {"V": np.ldexp(result.V, k), "c": math.ldexp(result.c, k)}
         if result.V_cells is not None:
             changes["V_cells"] = np.ldexp(result.V_cells, k)
+    if not (math.isfinite(changes["c"]) and np.all(np.isfinite(changes["V"][np.isfinite(result.V)]))):
+        largest = float(np.nanmax(result.V))
+        raise CaseError("source", f"the similarity pair's V = 2^{k} × {largest:.3g} overflows: rescale the case's units")
     meta = dict(result.meta)
     meta["source_scale"] = math.ldexp(1.0, k)
     return dataclasses.replace(result, **changes, meta=meta)
