@@ -158,6 +158,9 @@ def _contract(command, tables, tmp_path_factory, capfd):
         os.chdir(cwd)
     out, err = capfd.readouterr()
     context = f"{command} on {case.read_text()!r}: status {status}, stderr {err!r}"
+    if os.environ.get("HYPOTHESIS_CLI_LOG"):  # one line per example run: command, status
+        with open(os.environ["HYPOTHESIS_CLI_LOG"], "a") as log:
+            log.write(f"{command} {status}\n")
     assert status in ALLOWED, context
     assert len(err.strip().splitlines()) <= 1, context
     if out.strip():
