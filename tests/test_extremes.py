@@ -496,9 +496,9 @@ def test_json_output_never_holds_nan():
     """A summary with NaN and inf: null in the JSON text (which parses strictly), one line naming them."""
     import json
 
-    from siloheap.interfaces import cli
+    from siloheap.interfaces import printing
 
-    text = cli._json({"a": float("nan"), "b": [1.0, float("inf")], "c": 2.5})
+    text = printing.to_json({"a": float("nan"), "b": [1.0, float("inf")], "c": 2.5})
     assert json.loads(text, parse_constant=lambda name: pytest.fail(name)) == {"a": None, "b": [1.0, None], "c": 2.5}
 
 
@@ -545,8 +545,10 @@ def test_a_numerical_failure_is_exit_1_and_a_warning_one_line(monkeypatch, capsy
             warnings.warn("overflow encountered in multiply", RuntimeWarning)
         print("{}")
 
+    from siloheap.interfaces import commands
+
     monkeypatch.setitem(cli.COMMANDS, "check", failing)
-    assert cli.main(["check", str(case)]) == cli.EXIT_FAILED
+    assert cli.main(["check", str(case)]) == commands.EXIT_FAILED
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Newton did not converge" in err[0]
     monkeypatch.setitem(cli.COMMANDS, "check", warning)

@@ -281,14 +281,12 @@ def test_ctrl_c_saves_the_checkpoint_and_exits_130(capsys, case_file, tmp_path, 
             if state.steps == 7:
                 raise KeyboardInterrupt
 
-    real = cli.ProgressBar if hasattr(cli, "ProgressBar") else None
-    monkeypatch.setattr("siloheap.evolution.trackers.ProgressBar", lambda enabled=None: Interrupt())
+    monkeypatch.setattr("siloheap.interfaces.progress.EstimatingProgressBar", lambda enabled=None: Interrupt())
     state = tmp_path / "state.npz"
     err = _one_line_error(capsys, ["evolve", case_file(), "--checkpoint", state], status=130)
     assert "interrupted" in err and str(state) in err
     evolution = sh.Evolution(sh.load_case(case_file()))
     assert evolution.resume(state).steps == 7
-    del real
 
 
 def test_a_closed_pipe_ends_quietly(case_file):

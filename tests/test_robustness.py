@@ -64,10 +64,12 @@ def test_term_and_hup_stop_an_evolution_like_ctrl_c(tmp_path, name):
     state = tmp_path / "state.npz"
     proc = subprocess.Popen(
         [sys.executable, "-m", "siloheap.interfaces.cli", "evolve", str(case), "--checkpoint", str(state),
-         "--checkpoint-every", "1000"],
+         "--checkpoint-every", "0.2"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    time.sleep(6.0)  # past the start-up and the kernel's compilation (cached)
+    deadline = time.monotonic() + 120
+    while not state.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)  # the loop has run and written its first checkpoint: the signal falls inside it
     proc.send_signal(getattr(signal, name))
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + getattr(signal, name)
