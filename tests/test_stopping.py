@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import siloheap as sh
-from siloheap.interfaces.cli import EXIT_UNSTABLE, main
+from siloheap.interfaces.cli import main
+from siloheap.interfaces.commands import EXIT_UNSTABLE
 from siloheap.solutions.exact import similarity_1d
 
 

@@ -13,7 +13,8 @@ import pytest
 
 import siloheap as sh
 from siloheap.errors import CaseError
-from siloheap.interfaces.cli import EXIT_UNSTABLE, main
+from siloheap.interfaces.cli import main
+from siloheap.interfaces.commands import EXIT_UNSTABLE
 from siloheap.solutions.exact import similarity_1d
 from siloheap.stability.verdict import continuum_verdict, statement
 
