@@ -174,6 +174,6 @@ def write_view(result, path):
     from ..results import write_atomic
 
     path = Path(path)
-    html = view_figure(result).to_html(include_plotlyjs=True, full_html=True, div_id="siloheap-view")
+    html = view_figure(result).to_html(include_plotlyjs=True, full_html=True, div_id="siloheap-view", auto_play=False)
     write_atomic(path, lambda tmp: Path(tmp).write_text(html, encoding="utf-8"))
     return path
