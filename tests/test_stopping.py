@@ -122,3 +122,26 @@ def test_stability_command_reports_the_leading_mode_and_the_scan(tmp_path, capsy
     assert out["c"] == pytest.approx(0.5) and out["sigma"] > 0 and out["omega"] > 0
     assert 0.15 < out["c_star"] < 0.3  # measured 0.197 at h = 0.02, 0.213 at h = 0.04
     assert {"c", "sigma", "omega"} <= set(out["rows"][0])
+
+
+def test_the_watch_takes_a_step_spanning_many_windows_at_once():
+    """A step 10¹² windows long (steps long against the relaxation time) is taken in one go.
+
+    The watch compares only the last ``windows + 1`` maxima; it used to append one per window
+    the step spanned, which hung `evolve` on such cases (found by the hypothesis layer). The
+    windows it skips hold no sample: their maxima are −∞, as before.
+    """
+    import time
+    from collections import deque
+
+    from siloheap.evolution.trackers import OscillationWatch
+
+    watch = OscillationWatch()
+    watch.window, watch.start, watch.maxima, watch.closed = 1.0, None, [], 0
+    watch.current, watch.samples, watch.tau = -np.inf, deque(), 1.0
+    clock = time.perf_counter()
+    watch._sample(0.0, 0.5)
+    watch._sample(1e12, 0.4)
+    assert time.perf_counter() - clock < 1.0
+    assert watch.closed == 10**12 and len(watch.maxima) == watch.windows + 1
+    assert all(m == -np.inf for _, m in watch.maxima)

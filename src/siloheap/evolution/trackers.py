@@ -314,7 +314,8 @@ class OscillationWatch(Tracker):
         self.tau = relaxation_time(evolution.material, c, float(np.max(upper - lower)))
         self.window = self.window_times * self.tau
         self.start = None
-        self.maxima = []  # (window centre, largest spread in it)
+        self.maxima = []  # (window centre, largest spread in it), the last windows + 1 of them
+        self.closed = 0  # windows closed since start
         self.current = -np.inf
         self.samples = deque()  # (t, spread) over the windows kept
 
@@ -325,7 +326,7 @@ class OscillationWatch(Tracker):
         # followed by single steps until the window index moves.
         if self.start is None:
             return Horizon(spread=1.0)
-        return Horizon(t=self.start + (len(self.maxima) + 1) * self.window * (1.0 - 1e-9))
+        return Horizon(t=self.start + (self.closed + 1) * self.window * (1.0 - 1e-9))
 
     def handle(self, evolution, state):
         return self._sample(state.t, state.spread)
@@ -353,10 +354,18 @@ class OscillationWatch(Tracker):
                 return None
             self.start = t
         k = int((t - self.start) // self.window)
-        changed = len(self.maxima) < k
-        while len(self.maxima) < k:
-            self.maxima.append((self.start + (len(self.maxima) + 0.5) * self.window, self.current))
+        changed = self.closed < k
+        # Only the last windows + 1 maxima are ever compared: a step that closes more windows
+        # than that (a run whose steps are long against its relaxation time) appends just those,
+        # instead of one entry per window it spans (which could be billions).
+        first = max(self.closed, k - (self.windows + 1))
+        if first > self.closed:
             self.current = -np.inf
+        for index in range(first, k):
+            self.maxima.append((self.start + (index + 0.5) * self.window, self.current))
+            self.current = -np.inf
+        self.closed = max(self.closed, k)
+        del self.maxima[: -(self.windows + 1)]
         self.current = max(self.current, spread)
         self.samples.append((t, spread))
         keep = self.start + (k - self.windows) * self.window
