@@ -21,7 +21,11 @@ docs/method.md §5.
 import math
 from typing import NamedTuple
 
+import numpy as np
+
 __all__ = [
+    "reduce_rows",
+    "record_step",
     "StepStats",
     "STATS",
     "N_STATS",
@@ -78,3 +82,34 @@ def step_measures(du_sum, du_min, du_max, du_volume, dt, n_active, area):
     rise_rate = du_volume / (dt * area)
     spread = (du_max - du_min) / mean if mean > 0 else math.inf
     return rise_rate, spread
+
+
+def reduce_rows(stats):
+    """Combine the per-row statistics stats[:-1] into the last row, stats[-1]."""
+    rows = stats[:-1]
+    total = stats[-1]
+    for k in (OUTFLOW_MAX, DU_MAX, NOT_FINITE, V_MAX):
+        total[k] = rows[:, k].max()
+    for k in (DU_MIN, V_MIN):
+        total[k] = rows[:, k].min()
+    for k in (DU_SUM, DU_VOLUME):
+        total[k] = rows[:, k].sum()
+
+
+def record_step(stats, m, u, du, v_new, out, inv_ext_x, inv_ext_y):
+    """A numpy step's statistics: per row of the grid, then reduced into ``stats[-1]``.
+
+    ``m`` the mask, ``du`` the standing layer's increment, ``v_new`` the new rolling layer,
+    ``out`` the outflow per node; the rows and the reduction of the compiled kernels.
+    """
+    big = np.inf
+    rows = stats[:-1]
+    rows[:, OUTFLOW_MAX] = out.max(axis=1)
+    rows[:, DU_MIN] = np.where(m, du, big).min(axis=1)
+    rows[:, DU_MAX] = np.where(m, du, -big).max(axis=1)
+    rows[:, DU_SUM] = du.sum(axis=1)
+    rows[:, V_MIN] = np.where(m, v_new, big).min(axis=1)
+    rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
+    rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
+    rows[:, V_MAX] = np.where(m, v_new, -big).max(axis=1)
+    reduce_rows(stats)

@@ -164,7 +164,7 @@ def stability_rate(outflow_max, v_max, inv_hx, inv_hy, dim, alpha, beta, gamma):
 @numba.njit(cache=True, error_model="numpy")
 def _reduce_rows(stats):
     """Combine the per-row statistics stats[:-1] into the last row, stats[-1] (compiled twin of
-    :func:`siloheap.evolution.grid.scheme._reduce_rows_numpy`)."""
+    :func:`siloheap.evolution.stats.reduce_rows`)."""
     ny = stats.shape[0] - 1
     total = stats[ny]
     total[:] = stats[0]

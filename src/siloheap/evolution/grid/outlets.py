@@ -202,9 +202,9 @@ class Outlets:
         rows[:, V_MAX] = np.where(m, v_out, -np.inf).max(axis=1)
         rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_out) & np.isfinite(u_out))).any(axis=1)
         rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
-        from .scheme import _reduce_rows_numpy
+        from ..stats import reduce_rows
 
-        _reduce_rows_numpy(stats)
+        reduce_rows(stats)
 
 
 class OpenSemiDiscrete:

@@ -66,7 +66,8 @@ import scipy.sparse.linalg as spla
 
 from ...discretisations.grid import Grid
 from ...problem.options import SLOPES, TRANSPORTS
-from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, SLOPE, TRANSPORT, V_MAX, V_MIN
+from ..stats import record_step
+from .kernels import SLOPE, TRANSPORT
 
 __all__ = [
     "TIE_RTOL", "TIES", "NEWTON_RTOL", "NEWTON_MAX_ITER", "LINEARISED",
@@ -307,18 +308,6 @@ def semi_implicit_update(v, e, supply, dt):
 # ---------------------------------------------------------------------------------------
 
 
-def _reduce_rows_numpy(stats):
-    """Combine the per-row statistics stats[:-1] into the last row, stats[-1]."""
-    rows = stats[:-1]
-    total = stats[-1]
-    for k in (OUTFLOW_MAX, DU_MAX, NOT_FINITE, V_MAX):
-        total[k] = rows[:, k].max()
-    for k in (DU_MIN, V_MIN):
-        total[k] = rows[:, k].min()
-    for k in (DU_SUM, DU_VOLUME):
-        total[k] = rows[:, k].sum()
-
-
 def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, outlets=None):
     """One step of the scheme in plain numpy: the rate's pieces and the semi-implicit update.
 
@@ -377,17 +366,7 @@ def step_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats,
     out.reshape(-1)[index] = outflow
     u_out[...] = u + du
     v_out[...] = v_new
-    big = np.inf
-    rows = stats[:-1]
-    rows[:, OUTFLOW_MAX] = out.max(axis=1)
-    rows[:, DU_MIN] = np.where(m, du, big).min(axis=1)
-    rows[:, DU_MAX] = np.where(m, du, -big).max(axis=1)
-    rows[:, DU_SUM] = du.sum(axis=1)
-    rows[:, V_MIN] = np.where(m, v_new, big).min(axis=1)
-    rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
-    rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
-    rows[:, V_MAX] = np.where(m, v_new, -big).max(axis=1)
-    _reduce_rows_numpy(stats)
+    record_step(stats, m, u, du, v_new, out, inv_ext_x, inv_ext_y)
 
 
 # ---------------------------------------------------------------------------------------

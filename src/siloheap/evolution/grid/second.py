@@ -98,10 +98,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ...discretisations.grid import Grid
-from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
 from .scheme import (
-    SemiDiscrete, _reduce_rows_numpy, exchange_rate, open_faces, semi_implicit_update, source_rates,
+    SemiDiscrete, exchange_rate, open_faces, semi_implicit_update, source_rates,
 )  # fmt: skip
+from ..stats import record_step
 
 __all__ = [
     "LIMITERS", "WALL_HALF", "OUTER", "SMOOTH_V", "Stencil", "stencils", "limiter", "smoothness", "weighted",
@@ -550,17 +550,7 @@ def step_second_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out,
     out.reshape(-1)[index] = np.maximum(out0, out1)
     u_out[...] = u + du
     v_out[...] = v_new
-    big = np.inf
-    rows = stats[:-1]
-    rows[:, OUTFLOW_MAX] = out.max(axis=1)
-    rows[:, DU_MIN] = np.where(m, du, big).min(axis=1)
-    rows[:, DU_MAX] = np.where(m, du, -big).max(axis=1)
-    rows[:, DU_SUM] = du.sum(axis=1)
-    rows[:, V_MIN] = np.where(m, v_new, big).min(axis=1)
-    rows[:, NOT_FINITE] = (m & ~(np.isfinite(v_new) & np.isfinite(u + du))).any(axis=1)
-    rows[:, DU_VOLUME] = (du / (inv_ext_y[:, None] * inv_ext_x[None, :])).sum(axis=1)
-    rows[:, V_MAX] = np.where(m, v_new, -big).max(axis=1)
-    _reduce_rows_numpy(stats)
+    record_step(stats, m, u, du, v_new, out, inv_ext_x, inv_ext_y)
 
 
 # ---------------------------------------------------------------------------------------
