@@ -22,6 +22,8 @@ from siloheap.evolution.grid.stepper import GridStepper
 from siloheap.evolution.mesh.stepper import MeshStepper
 from siloheap.problem.options import SLOPES, TRANSPORTS
 
+from .helpers import smooth_state
+
 MATERIAL = sh.Material(0.9, 1.3, 0.7)
 SILOS = {
     "interval": (sh.Interval(1.0), 0.02),
@@ -30,23 +32,8 @@ SILOS = {
 }
 
 
-def _smooth_state(grid, seed):
-    """A random smooth state on the grid: a few low cosine modes in u, a positive v, a source f."""
-    rng = np.random.default_rng(seed)
-    lower, upper = grid.points.min(axis=0), grid.points.max(axis=0)
-    x = (grid.points - lower) / (upper - lower)
-    u = np.zeros(len(x))
-    for kx in range(4):
-        for ky in range(4 if grid.dim == 2 else 1):
-            mode = np.cos(np.pi * kx * x[:, 0]) * (np.cos(np.pi * ky * x[:, 1]) if grid.dim == 2 else 1.0)
-            u += rng.normal() / (1 + kx + ky) ** 2 * mode
-    v = 0.2 + 0.1 * np.cos(np.pi * x[:, 0] * rng.uniform(1, 2)) ** 2
-    f = grid.from_nodes(rng.random(len(x)), fill=0.0)
-    return u, v, f
-
-
 @pytest.mark.parametrize("silo", sorted(SILOS))
-def test_jacobian_is_the_derivative_of_the_rate_on_a_smooth_state(silo):
+def test_jacobian_is_the_derivative_of_the_rate_on_asmooth_state(silo):
     """The Jacobian assembled from the pieces' partials equals central differences of the rate.
 
     Taylor: (R(x + εe_j) − R(x − εe_j))/2ε = ∂R/∂x_j + O(ε²) where R is smooth about x; on a smooth
@@ -56,7 +43,7 @@ def test_jacobian_is_the_derivative_of_the_rate_on_a_smooth_state(silo):
     ≤ 3e-16 relative): wᵀJ = 0 (mass balance) and J(1, 0) = 0 (translation).
     """
     grid = Grid(*SILOS[silo])
-    u, v, f = _smooth_state(grid, seed=11)
+    u, v, f = smooth_state(grid, seed=11)
     semi = SemiDiscrete(grid, MATERIAL, f)
     x = np.concatenate([u, v])
     J = semi.jacobian(x).toarray()

@@ -23,6 +23,8 @@ from siloheap.solutions.exact import exact_at
 from siloheap.stability.scan import scan
 from siloheap.stability.state import similarity_state
 
+from .helpers import smooth_state
+
 MATERIAL = sh.Material(0.9, 1.3, 0.7)
 SILOS = {
     "interval": (sh.Interval(1.0), 0.05),
@@ -39,21 +41,6 @@ def table1_case(h, **evolution):
     return sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=h, **kwargs)
 
 
-def _smooth_state(grid, seed):
-    """A random smooth state: low cosine modes in u, a positive v, a random source f."""
-    rng = np.random.default_rng(seed)
-    lower, upper = grid.points.min(axis=0), grid.points.max(axis=0)
-    x = (grid.points - lower) / (upper - lower)
-    u = np.zeros(len(x))
-    for kx in range(4):
-        for ky in range(4 if grid.dim == 2 else 1):
-            mode = np.cos(np.pi * kx * x[:, 0]) * (np.cos(np.pi * ky * x[:, 1]) if grid.dim == 2 else 1.0)
-            u += rng.normal() / (1 + kx + ky) ** 2 * mode
-    v = 0.2 + 0.1 * np.cos(np.pi * x[:, 0] * rng.uniform(1, 2)) ** 2
-    f = grid.from_nodes(rng.random(len(x)), fill=0.0)
-    return u, v, f
-
-
 @pytest.mark.parametrize("silo", sorted(SILOS))
 def test_jacobian_is_the_derivative_of_the_second_order_rate(silo):
     """The Jacobian assembled from the second-order pieces' partials equals central differences of
@@ -62,7 +49,7 @@ def test_jacobian_is_the_derivative_of_the_second_order_rate(silo):
     cell-centred L-shape (walls on faces). The identities wᵀJ = 0 (mass balance) and J(1, 0) = 0
     (translation) hold to round-off (1e-12)."""
     grid = Grid(*SILOS[silo])
-    u, v, f = _smooth_state(grid, seed=3)
+    u, v, f = smooth_state(grid, seed=3)
     semi = SecondOrder(grid, MATERIAL, f)
     x = np.concatenate([u, v])
     J = semi.jacobian(x).toarray()
