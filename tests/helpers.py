@@ -24,3 +24,18 @@ def smooth_state(grid, seed):
     v = 0.2 + 0.1 * np.cos(np.pi * x[:, 0] * rng.uniform(1, 2)) ** 2
     f = grid.from_nodes(rng.random(len(x)), fill=0.0)
     return u, v, f
+
+
+def assert_jacobian_is_the_rate_derivative(semi, x, eps=1e-6):
+    """The assembled Jacobian of ``semi`` at x equals central differences of its rate.
+
+    Taylor: O(ε²) where no branch ties; required to 1e-6 of the largest entry. The exact
+    identities wᵀJ = 0 (mass balance) and J(1, 0) = 0 (translation) to round-off (1e-12).
+    """
+    J = semi.jacobian(x).toarray()
+    columns = [(semi.rate_vector(x + eps * e) - semi.rate_vector(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]
+    scale = np.abs(J).max()
+    assert np.abs(J - np.column_stack(columns)).max() < 1e-6 * scale
+    right, left = semi.null_vectors()
+    assert np.abs(left @ J).max() < 1e-12 * scale
+    assert np.abs(J @ right).max() < 1e-12 * scale

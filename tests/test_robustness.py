@@ -15,19 +15,7 @@ import pytest
 
 import siloheap as sh
 
-SIMPLE = """
-[silo]
-shape = "interval"
-length = 1.0
-[[source]]
-kind = "box"
-lower = [0.45]
-upper = [0.55]
-intensity = 0.1
-[grid]
-h = 0.05
-"""
-
+from .conftest import TABLE_CASE
 
 #: A run that takes a minute or more to settle (501² nodes), long enough to be interrupted.
 SQUARE = """
@@ -104,7 +92,7 @@ def test_debug_flag_values(tmp_path, value, traceback):
 
 def test_a_debug_flag_that_is_neither_on_nor_off_is_refused(tmp_path):
     case = tmp_path / "case.toml"
-    case.write_text(SIMPLE)
+    case.write_text(TABLE_CASE)
     result = _cli("check", case, env={"SILOHEAP_DEBUG": "maybe"})
     assert result.returncode == 2 and "SILOHEAP_DEBUG" in result.stderr and result.stderr.count("\n") == 1
 
@@ -127,7 +115,7 @@ def test_case_files_that_cannot_be_cases_are_refused_before_reading(tmp_path, ki
     elif kind == "directory":
         path.mkdir()
     elif kind == "large":
-        path.write_text("# " + "x" * (2**20 + 10) + "\n" + SIMPLE)
+        path.write_text("# " + "x" * (2**20 + 10) + "\n" + TABLE_CASE)
     else:
         path.write_text("a = " + "[" * 1000 + "]" * 1000 + "\n")
     result = _cli("check", path)
@@ -154,7 +142,7 @@ def test_errors_never_go_to_standard_output_when_standard_error_is_closed(tmp_pa
 def test_an_ascii_terminal_gets_escaped_names(tmp_path):
     """PYTHONIOENCODING=ascii and a non-ASCII case path: the summary is written, escaped, exit 0."""
     case = tmp_path / "silo_é.toml"
-    case.write_text(SIMPLE)
+    case.write_text(TABLE_CASE)
     result = _cli("check", case, env={"PYTHONIOENCODING": "ascii"})
     assert result.returncode == 0 and "valid" in result.stdout
     assert np.isclose(float(result.stdout.split("area")[1].split()[0]), 1.0)

@@ -23,7 +23,7 @@ from siloheap.solutions.exact import exact_at
 from siloheap.stability.scan import scan
 from siloheap.stability.state import similarity_state
 
-from .helpers import smooth_state
+from .helpers import assert_jacobian_is_the_rate_derivative, smooth_state
 
 MATERIAL = sh.Material(0.9, 1.3, 0.7)
 SILOS = {
@@ -51,15 +51,7 @@ def test_jacobian_is_the_derivative_of_the_second_order_rate(silo):
     grid = Grid(*SILOS[silo])
     u, v, f = smooth_state(grid, seed=3)
     semi = SecondOrder(grid, MATERIAL, f)
-    x = np.concatenate([u, v])
-    J = semi.jacobian(x).toarray()
-    eps = 1e-6
-    columns = [(semi.rate_vector(x + eps * e) - semi.rate_vector(x - eps * e)) / (2 * eps) for e in np.eye(len(x))]
-    scale = np.abs(J).max()
-    assert np.abs(J - np.column_stack(columns)).max() < 1e-6 * scale
-    right, left = semi.null_vectors()
-    assert np.abs(left @ J).max() < 1e-12 * scale
-    assert np.abs(J @ right).max() < 1e-12 * scale
+    assert_jacobian_is_the_rate_derivative(semi, np.concatenate([u, v]))
 
 
 def _step(grid, u, v, f, dt, step=step_second_numpy):
