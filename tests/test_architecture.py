@@ -16,7 +16,7 @@ import pytest
 import siloheap as sh
 from siloheap.discretisations.grid import Grid
 from siloheap.problem.domains import Silo
-from siloheap.problem.sources import _Term
+from siloheap.problem.sources import Term
 from siloheap.solutions.exact import similarity_radial
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "case-files.md"
@@ -102,8 +102,8 @@ def test_documented_silo_and_source_keys_are_the_dataclass_fields():
     for shape, cls in Silo.registry.items():
         assert silos[shape] == _keys(cls), shape
     sources = _documented("[[source]]")
-    assert set(sources) == set(_Term.registry)
-    for kind, cls in _Term.registry.items():
+    assert set(sources) == set(Term.registry)
+    for kind, cls in Term.registry.items():
         assert sources[kind] == _keys(cls), kind
 
 
@@ -144,12 +144,12 @@ def test_every_source_kind_round_trips():
         {"kind": "point", "at": [0.5, 0.5], "mass": 1.0},
         {"kind": "uniform", "intensity": 0.1},
     ]
-    case = sh.Case(silo=silo, source=[_Term.from_table(t, f"source[{k}]") for k, t in enumerate(tables)], h=0.1)
+    case = sh.Case(silo=silo, source=[Term.from_table(t, f"source[{k}]") for k, t in enumerate(tables)], h=0.1)
     again = sh.Case.from_dict(case.to_dict())
     assert again.to_dict() == case.to_dict()
     for table in tables:
         with pytest.raises(sh.CaseError, match=r"^source\[0\]\.colour: unknown key"):
-            _Term.from_table({**table, "colour": 1}, "source[0]")
+            Term.from_table({**table, "colour": 1}, "source[0]")
 
 
 @pytest.mark.parametrize(

@@ -48,12 +48,12 @@ import numpy as np
 
 from .. import schema
 from ..errors import CaseError
-from .options import EvolutionOptions
-from .openings import Boundary, opened
+from . import units as _units
 from .domains import Silo
 from .material import Material
-from .sources import Source, _Term
-from . import units as _units
+from .openings import Boundary, opened
+from .options import EvolutionOptions
+from .sources import Source, Term
 
 __all__ = ["Case", "load_case", "TOP_KEYS"]
 
@@ -121,7 +121,7 @@ class Case:
         terms = data["source"]
         if not isinstance(terms, list):
             raise CaseError("source", "must be an array of tables: write [[source]]")
-        source = Source([_Term.from_table(t, f"source[{k}]") for k, t in enumerate(terms)])
+        source = Source([Term.from_table(t, f"source[{k}]") for k, t in enumerate(terms)])
         schema.check_keys(data["grid"], "grid", GRID_KEYS, ())
         evolution = EvolutionOptions.from_table(data.get("evolution", {}), "evolution")
         return cls(

@@ -14,8 +14,8 @@ method needs:
 * the evolution: the box a term can ever touch, and the time from which it no longer
   changes (:attr:`Source.constant_after`).
 
-A term also answers for its kind: :meth:`~_Term.scaled` (f ↦ k f),
-:meth:`~_Term.frozen` (f(·, t) held fixed), ``singular`` (a point mass, not a function).
+A term also answers for its kind: :meth:`~Term.scaled` (f ↦ k f),
+:meth:`~Term.frozen` (f(·, t) held fixed), ``singular`` (a point mass, not a function).
 
 References
 ----------
@@ -31,7 +31,7 @@ from .. import schema
 from ..errors import CaseError
 from . import geometry, units, validate
 
-__all__ = ["Source", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
+__all__ = ["Source", "Term", "Box", "Ball", "Point", "Uniform", "Function", "SOURCE_KINDS"]
 
 #: Gauss–Legendre points per axis used to integrate user functions over a cell or
 #: an element (exact for polynomials of degree 2·n − 1).
@@ -46,7 +46,7 @@ CUMULATIVE_LEVELS = 50
 #: mesh error; it falls like 4^-levels relative to h²).
 CLIP_LEVELS = 4
 #: Gauss points per direction of the exact moments ∫ f φ of a ball or a box
-#: (:meth:`_Term.moments`): round-off for the smooth test functions of the true
+#: (:meth:`Term.moments`): round-off for the smooth test functions of the true
 #: similarity solution's residual.
 MOMENT_POINTS = 48
 
@@ -101,11 +101,11 @@ def _clipped_load(mesh, level_set, classify, lower, upper, intensity):
     return np.bincount(mesh.cells[near].ravel(), intensity * local.ravel(), minlength=len(mesh.points))
 
 
-class _Term(schema.Table, family="source", selector="kind"):
+class Term(schema.Table, family="source", selector="kind"):
     """One term of a source. Subclasses implement the integrals listed in the module.
 
     Each kind that a case file can name is a dataclass registered under it
-    (``_Term.registry``); its fields are the keys of a ``[[source]]`` table.
+    (``Term.registry``); its fields are the keys of a ``[[source]]`` table.
     """
 
     time_dependent = False
@@ -129,6 +129,10 @@ class _Term(schema.Table, family="source", selector="kind"):
     def cumulative(self, x):
         """F(x) = ∫_0^x f for a 1D term, x shape (n,)."""
         raise NotImplementedError
+
+    def radial_breakpoints(self):
+        """Radii about the silo's centre where a radial term's mass is not smooth, shape (k,)."""
+        return np.zeros(0)
 
     def radial_mass(self, r, center):
         """∫ f over the disk B(center, r), r shape (n,); only for radially symmetric terms."""
@@ -199,7 +203,7 @@ class _Term(schema.Table, family="source", selector="kind"):
 
 
 @dataclass
-class Box(_Term, kind="box"):
+class Box(Term, kind="box"):
     """intensity on the box [lower, upper] (an interval in 1D)."""
 
     lower: np.ndarray
@@ -260,7 +264,7 @@ class Box(_Term, kind="box"):
 
 
 @dataclass
-class Ball(_Term, kind="ball"):
+class Ball(Term, kind="ball"):
     """intensity on the ball |x − center| ≤ radius; optionally moving along a path.
 
     A ``path`` is a list of rows [t, x] (1D) or [t, x, y] (2D): the centre moves
@@ -338,6 +342,9 @@ class Ball(_Term, kind="ball"):
     def cumulative(self, x):
         return self.intensity * _overlap(0.0 * x, x, self.center[0] - self.radius, self.center[0] + self.radius)
 
+    def radial_breakpoints(self):
+        return np.array([self.radius])
+
     def radial_mass(self, r, center):
         if self.path is not None or np.linalg.norm(self.center - center) > 0:
             return super().radial_mass(r, center)
@@ -371,7 +378,7 @@ class Ball(_Term, kind="ball"):
 
 
 @dataclass
-class Point(_Term, kind="point"):
+class Point(Term, kind="point"):
     """A Dirac source: mass per unit time poured at the point ``at``."""
 
     at: np.ndarray
@@ -432,7 +439,7 @@ class Point(_Term, kind="point"):
 
 
 @dataclass
-class Uniform(_Term, kind="uniform"):
+class Uniform(Term, kind="uniform"):
     """A uniform rain of the given intensity over the whole silo."""
 
     intensity: float | None = None
@@ -468,7 +475,7 @@ class Uniform(_Term, kind="uniform"):
 
 
 @dataclass
-class Function(_Term):
+class Function(Term):
     """A user function f(x) ≥ 0, or f(x, t) when ``time_dependent``.
 
     ``func`` takes points of shape (n, d) (and a time) and returns (n,) values.
@@ -615,7 +622,7 @@ def _triangle_rule(n):
 
 
 #: The kinds a case file can name (functions are given from Python).
-SOURCE_KINDS = _Term.registry
+SOURCE_KINDS = Term.registry
 
 
 class Source:
@@ -624,8 +631,7 @@ class Source:
     Parameters
     ----------
     terms : list
-        :class:`Box`, :class:`Ball`, :class:`Point`, :class:`Uniform` or
-        :class:`Function` terms.
+        :class:`Box`, :class:`Ball`, :class:`Point`, :class:`Uniform` or :class:`Function` terms.
     """
 
     def __init__(self, terms):
@@ -663,6 +669,10 @@ class Source:
         """Abscissae where the 1D source is not smooth, sorted, shape (k,)."""
         pts = [term.breakpoints() for term in self.terms]
         return np.unique(np.concatenate(pts)) if pts else np.zeros(0)
+
+    def radial_breakpoints(self):
+        """Radii where the mass of a source radial about the silo's centre is not smooth, shape (k,)."""
+        return np.unique(np.concatenate([np.zeros(0), *(term.radial_breakpoints() for term in self.terms)]))
 
     def cumulative(self, x):
         """F(x) = ∫_0^x f for a 1D source, x shape (n,)."""

@@ -185,9 +185,7 @@ def similarity_radial(source, radius, center, material, r):
         return np.where(flat > 0, out, -np.inf if central_mass > 0 else 0.0).reshape(s.shape)
 
     V, _ = _profile(w(r), c, material)
-    breakpoints = []
-    for term in source:
-        breakpoints.append(getattr(term, "radius", 0.0) if term.kind == "ball" else 0.0)
+    breakpoints = source.radial_breakpoints()
     U = integrate_slope(lambda s: _profile(w(s), c, material)[1], 0.0, radius, r, breakpoints, flux=w)
     return U - U.min(), V, c
 
