@@ -224,3 +224,39 @@ def test_scheme_second_in_the_evolution_table():
                    evolution=sh.EvolutionOptions(scheme="second"))  # fmt: skip
     with pytest.raises(sh.CaseError):
         sh.Evolution(disk)
+
+
+def test_stability_command_linearises_the_second_order_scheme(tmp_path, capsys):
+    """``siloheap stability --scheme second --scan`` on the 1D box [0.4, 0.6] at h = 0.01 finds the
+    second-order scheme's c* within 2e-3 of the continuum's 0.1794 (measured 0.179494; the default,
+    first-order scheme's is 0.1880, measured 0.187975, as docs/method.md §5.7 gives); the case's
+    ``[evolution] scheme = "second"`` linearises the same scheme (the same leading eigenvalue to
+    round-off); a transport the analysis has no Jacobian of, and ``--scheme`` with ``--continuum``,
+    are refused with one line naming the option (exit 2)."""
+    import json
+
+    from siloheap.interfaces.cli import main
+
+    box = (
+        '[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "box"\nlower = [0.4]\nupper = [0.6]\n'
+        "intensity = 1.0\n[grid]\nh = 0.01\n"
+    )
+    path, second_path = tmp_path / "box.toml", tmp_path / "second.toml"
+    path.write_text(box)
+    second_path.write_text(box + '[evolution]\nscheme = "second"\n')
+
+    def run(*args):
+        assert main(["stability", *args, "--json", "--modes", "2"]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    second = run(str(path), "--scheme", "second", "--scan")
+    assert second["c_star"] == pytest.approx(C_STAR_CONTINUUM, abs=2e-3)
+    first = run(str(path), "--scan")
+    assert first["c_star"] == pytest.approx(0.1880, abs=5e-4)
+    from_case = run(str(second_path))
+    assert from_case["sigma"] == pytest.approx(second["sigma"], rel=1e-9, abs=1e-12)
+    assert abs(from_case["sigma"] - first["sigma"]) > 1e-3
+    for args, option in ((["--scheme", "node"], "--scheme"), (["--scheme", "second", "--continuum"], "--scheme")):
+        assert main(["stability", str(path), *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and option in err

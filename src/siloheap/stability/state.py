@@ -25,7 +25,7 @@ import numpy as np
 from ..evolution.grid.scheme import SemiDiscrete, iterations_converged, mean_intensity, newton_similarity
 from ..evolution.grid.second import SecondOrder
 from ..evolution.loop import Evolution
-from ..problem.options import EvolutionOptions
+from ..problem.options import SECOND, EvolutionOptions
 from ..problem.sources import Source
 
 __all__ = [
@@ -34,6 +34,7 @@ __all__ = [
     "EVOLUTION_MAX_NODES",
     "SimilarityState",
     "scaled_case",
+    "scheme_order",
     "interpolate_state",
     "similarity_state",
 ]
@@ -109,6 +110,11 @@ class SimilarityState:
         return self.grid.from_nodes(self.U), self.grid.from_nodes(self.V)
 
 
+def scheme_order(case):
+    """The order of the scheme the case's evolution runs: 2 for ``scheme = "second"``, else 1."""
+    return 2 if case.evolution.scheme == SECOND else 1
+
+
 def _coarse_spacing(grid):
     """The smallest multiple m·h (m ≥ 2) of the spacing that divides the silo's extents."""
     cells = [len(axis) - 1 for axis in grid.axes]
@@ -142,7 +148,7 @@ def interpolate_state(state, grid):
 
 def similarity_state(
     case, h=None, c_reference=C_REFERENCE, tol=EVOLUTION_TOL, tie="mean", newton=True, start=None,
-    max_nodes=EVOLUTION_MAX_NODES, order=1,
+    max_nodes=EVOLUTION_MAX_NODES, order=None,
 ):  # fmt: skip
     """The scheme's discrete similarity state (U, V, c) for the case's intensity.
 
@@ -174,9 +180,11 @@ def similarity_state(
         Start Newton from this state (of any grid of the same silo) instead.
     max_nodes : int
         See above.
-    order : {1, 2}
-        The scheme whose state it is: the first-order scheme (default) or the
-        second-order one (:class:`~siloheap.evolution.grid.second.SecondOrder`; the
+    order : {1, 2}, optional
+        The scheme whose state it is: the first-order scheme or the second-order one
+        (default: the case's ``[evolution] scheme``, 2 where it is ``"second"``; so
+        :func:`~siloheap.stability.analysis.stability` and the scan linearise the scheme
+        the case's evolution runs) (:class:`~siloheap.evolution.grid.second.SecondOrder`; the
         reference evolution, when needed, is the first-order one, and Newton's method
         takes its state to the second-order scheme's).
 
@@ -185,6 +193,8 @@ def similarity_state(
     SimilarityState
     """
     t_start = time.perf_counter()
+    if order is None:
+        order = scheme_order(case)
     semi = (SecondOrder if order == 2 else SemiDiscrete).from_case(case, h=h, tie=tie)
     c = mean_intensity(semi)
     if not c > 0:
