@@ -22,6 +22,7 @@ from siloheap.evolution.grid.kernels import N_STATS, step_parameters
 from siloheap.evolution.grid.outlets import Outlets
 from siloheap.evolution.grid.scheme import step_numpy
 from siloheap.evolution.loop import Evolution, evolve
+from siloheap.evolution.trackers import Checkpoint, Tracker
 from siloheap.problem.case import Case
 from siloheap.problem.openings import Boundary, is_open
 from siloheap.solutions.steady import exact_steady
@@ -418,3 +419,64 @@ def test_steady_exact_and_evolve_agree_on_a_bay():
     assert abs(run.mass_error) < 1e-12
     assert run.stored == pytest.approx(exact.stored, rel=0.05)
     assert run.outflow_parts.keys() == {"bottom"}
+
+
+# -- checkpoints of an open run ---------------------------------------------------------
+
+
+class _StopAfter(Tracker):
+    """Interrupts a run (as Ctrl-C would) after a number of steps."""
+
+    def __init__(self, steps):
+        self.steps = steps
+
+    def handle(self, evolution, state):
+        if state.steps >= self.steps:
+            raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize(
+    "silo, opened, discretisation",
+    [
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], "grid"),
+        ({"shape": "disk", "radius": 1.0}, [{"angles": [-40, 40]}, {"angles": [140, 220]}], "mesh"),
+    ],
+)  # fmt: skip
+def test_a_resumed_open_run_keeps_its_mass_out_and_equals_the_uninterrupted_run(tmp_path, silo, opened, discretisation):
+    """Interrupted while the steady criteria are being held (5 steps before the stop) and resumed
+    from its checkpoint: the same steps, the same u, v and mass out per open part, bit for bit,
+    and poured − stored − out ≤ 1e-12 · poured at the checkpoint and at the end."""
+    h = 0.2 if discretisation == "mesh" else 0.1
+    c = case(silo, opened, h, tol=1e-4, t_max=80.0, discretisation=discretisation)
+    whole = evolve(c)
+    assert whole.meta["stop"] == "steady"
+    path = tmp_path / "state.npz"
+    with pytest.raises(KeyboardInterrupt):
+        evolve(c, trackers=[_StopAfter(whole.steps - 5), Checkpoint(path, every=1e9)])
+    evolution = Evolution(c)
+    state = evolution.resume(path)  # the checks of a checkpoint, its mass out included
+    assert state.out.shape == (len(opened),) and state.out.min() > 0 and state.similar_since <= state.t
+    stored = evolution.stepper.mass(state.u, state.v)
+    assert abs(state.poured - stored - state.out.sum()) <= 1e-12 * state.poured
+    resumed = evolution.run(state=state)
+    assert resumed.meta["stop"] == "steady" and resumed.steps == whole.steps and resumed.t == whole.t
+    np.testing.assert_array_equal(resumed.u, whole.u)
+    np.testing.assert_array_equal(resumed.v, whole.v)
+    assert resumed.meta["steady"]["outflow"] == whole.meta["steady"]["outflow"]
+    out = sum(resumed.meta["steady"]["outflow"].values())
+    assert abs(resumed.poured - resumed.mass - out) <= 1e-12 * resumed.poured
+
+
+def test_a_checkpoint_of_an_open_run_without_its_mass_out_is_refused(tmp_path):
+    """The mass out removed, or one part's doubled: one line naming resume, before any step."""
+    c = case({"shape": "interval", "length": 1.0}, ["left", "right"], 0.1, max_steps=30)
+    path = tmp_path / "state.npz"
+    evolve(c, trackers=[Checkpoint(path, every=1e9)])
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    for out, words in ((np.zeros(0), "mass out of 0 open parts, the case has 2"), (arrays["out"] * [2, 1], "mass out"),
+                       (-arrays["out"], "≥ 0")):  # fmt: skip
+        np.savez(tmp_path / "bad.npz", **{**arrays, "out": out})
+        with pytest.raises(CaseError, match=r"^resume: ") as info:
+            Evolution(c).resume(tmp_path / "bad.npz")
+        assert words in str(info.value) and "\n" not in str(info.value)

@@ -4,7 +4,8 @@ A checkpoint (:func:`siloheap.evolution.trackers.save_checkpoint`) is a file a u
 edit or damage; resuming from a wrong one would run to "converged" on a state with the
 mass off (a tripled u gave 200 %). :func:`check_fields` judges the file alone — kinds,
 shapes, finiteness, signs, times —, :func:`check_state` the state against the run's
-discretisation and its own mass balance Σ|cell|(u + v) = poured (docs/method.md §5).
+discretisation and its own mass balance Σ|cell|(u + v) + out = poured (docs/method.md §5;
+out the mass that has left through the open parts of a silo, docs/open-edges.md §3).
 """
 
 import math
@@ -26,13 +27,14 @@ def check_fields(name, meta, arrays):
 
     u and v are 1D or 2D float arrays of one shape, finite, v ≥ 0; the snapshots one
     row per time, as many columns as each other; t, poured finite and ≥ 0, steps ≥ 0;
-    the snapshot times increasing, none after t.
+    the snapshot times increasing, none after t; the mass out per open part a 1D array,
+    finite and ≥ 0.
     """
 
     def refuse(what):
         raise CaseError("resume", f"{name!r} is not a valid checkpoint: {what}")
 
-    for key in ("u", "v", "snapshot_u", "snapshot_v", "snapshot_t"):
+    for key in ("u", "v", "snapshot_u", "snapshot_v", "snapshot_t", "out"):
         if arrays[key].dtype.kind != "f":
             refuse(f"its {key} holds {arrays[key].dtype} values, not floating-point numbers")
         if not np.all(np.isfinite(arrays[key])):
@@ -42,6 +44,8 @@ def check_fields(name, meta, arrays):
         refuse(f"its u and v have shapes {u.shape} and {v.shape}")
     if np.any(v < 0):
         refuse(f"its rolling layer v is negative somewhere (min {v.min():.3g})")
+    if arrays["out"].ndim != 1 or np.any(arrays["out"] < 0):
+        refuse(f"its mass out per open part, out = {arrays['out'].tolist()}, is not a list of numbers ≥ 0")
     times, su, sv = arrays["snapshot_t"], arrays["snapshot_u"], arrays["snapshot_v"]
     if times.ndim != 1 or su.shape != sv.shape or su.shape[:1] != times.shape or su.ndim != 2:
         refuse(f"its snapshots have shapes {times.shape}, {su.shape} and {sv.shape}")
@@ -64,14 +68,14 @@ def check_state(path, state, stepper):
     state : State
         What :func:`load_checkpoint` read.
     stepper : siloheap.evolution.stepper.Stepper
-        The run's stepper: its layer shape, node count and mass Σ|cell|(u + v).
+        The run's stepper: its layer shape, node count, open parts and mass Σ|cell|(u + v).
 
     Raises
     ------
     CaseError
-        If the shapes differ from the stepper's, or the mass differs from what was
-        poured by more than CHECKPOINT_MASS_RTOL (a state edited or written for
-        another source).
+        If the shapes differ from the stepper's, the mass out is not one number per
+        open part, or the mass plus the mass out differs from what was poured by more
+        than CHECKPOINT_MASS_RTOL (a state edited or written for another source).
     """
     name = str(path)
     if state.u.shape != tuple(stepper.shape):
@@ -81,10 +85,16 @@ def check_state(path, state, stepper):
         raise CaseError(
             "resume", f"{name!r} holds snapshots of {columns} values, the case has {stepper.n_active} nodes"
         )
+    parts = 0 if stepper.outlets is None else len(stepper.outlets.labels)
+    if state.out.shape != (parts,):
+        raise CaseError(
+            "resume", f"{name!r} holds the mass out of {state.out.size} open parts, the case has {parts}"
+        )
     mass = float(stepper.mass(state.u, state.v))
-    if not abs(mass - state.poured) <= CHECKPOINT_MASS_RTOL * max(abs(mass), state.poured):
+    out = float(state.out.sum())
+    if not abs(mass + out - state.poured) <= CHECKPOINT_MASS_RTOL * max(abs(mass) + out, state.poured):
+        stored = f"Σ|cell|(u + v) = {mass:.17g}" + (f" and its mass out {out:.17g} are" if parts else " is")
         raise CaseError(
             "resume",
-            f"{name!r} is not a valid checkpoint: its mass Σ|cell|(u + v) = {mass:.17g} is not what it poured, "
-            f"{state.poured:.17g}",
+            f"{name!r} is not a valid checkpoint: its mass {stored} not what it poured, {state.poured:.17g}",
         )

@@ -29,8 +29,12 @@ class State:
         max |v^{n+1} − v^n| / (Δt c) at the last step where the growth was uniform
         (the rolling layer's stationarity, scale-free); inf before.
     similar_since : float
-        Time since which both similarity criteria have held without a break (NaN when
+        Time since which both criteria of the run's stop rule (the similarity criteria, or
+        on a silo with open parts the steady ones) have held without a break (NaN when
         they do not hold now).
+    out : ndarray, shape (open parts,)
+        Mass that has left through each open part so far, Σ Δt (outflow rate); empty on a
+        closed silo. poured = Σ|cell|(u + v) + Σ out.
     converged : bool
     snapshot_t : list of float
     snapshot_u, snapshot_v : list of ndarray, each (n,)
@@ -48,6 +52,7 @@ class State:
     v_residual: float = np.inf
     similar_since: float = np.nan
     converged: bool = False
+    out: np.ndarray = field(default_factory=lambda: np.zeros(0))
     snapshot_t: list = field(default_factory=list)
     snapshot_u: list = field(default_factory=list)
     snapshot_v: list = field(default_factory=list)
@@ -66,6 +71,7 @@ class State:
             self.v_residual,
             self.similar_since,
             self.converged,
+            self.out.copy(),
             list(self.snapshot_t),
             list(self.snapshot_u),
             list(self.snapshot_v),

@@ -70,7 +70,9 @@ class SteadyStop(Tracker):
     labels : tuple of str
         The open parts.
     out : ndarray, shape (len(labels),)
-        Mass that has left through each open part.
+        Mass that has left through each open part: the state's ``out``, so that a
+        checkpoint keeps it and a resumed run goes on from it; the time since which both
+        criteria have held is the state's ``similar_since``.
     u_rate, imbalance : float
         max |u_t| / c and |outflow − pouring| / pouring at the last step.
     """
@@ -78,32 +80,33 @@ class SteadyStop(Tracker):
     def __init__(self, tol, hold=HOLD_TIMES):
         self.tol = tol
         self.hold = hold
-        self.since = math.nan
         self.u_rate = self.imbalance = math.inf
 
     def initialize(self, evolution, state):
         stepper = evolution.stepper
         self.labels = stepper.outlets.labels
-        self.out = np.zeros(len(self.labels))
+        if state.out.shape != (len(self.labels),):  # a new run (a resumed one keeps its mass out)
+            state.out = np.zeros(len(self.labels))
+        self.out = state.out
         lower, upper = evolution.case.silo.bounds()
         self.hold_time = self.hold * steady_relaxation_time(evolution.material, float(np.linalg.norm(upper - lower)))
-        return None
+        return "steady" if state.converged else None
 
     def handle(self, evolution, state):
         stepper = evolution.stepper
         rate = stepper.outlets.rate
-        self.out += state.dt * rate
+        state.out = self.out = state.out + state.dt * rate
         pouring = stepper.mass_rate(state.t)
         c = pouring / stepper.area
         u_before, _ = evolution.previous
         self.u_rate = float(np.abs(state.u - u_before).max()) / (state.dt * c) if c > 0 else math.inf
         self.imbalance = abs(float(rate.sum()) - pouring) / pouring if pouring > 0 else math.inf
         if self.u_rate < self.tol and self.imbalance < self.tol:
-            if not self.since <= state.t:
-                self.since = state.t
+            if not state.similar_since <= state.t:
+                state.similar_since = state.t
         else:
-            self.since = math.nan
-        state.converged = bool(state.t - self.since >= self.hold_time)
+            state.similar_since = math.nan
+        state.converged = bool(state.t - state.similar_since >= self.hold_time)
         return "steady" if state.converged else None
 
     @property

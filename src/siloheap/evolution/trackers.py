@@ -463,6 +463,7 @@ def save_checkpoint(path, evolution, state):
         "snapshot_t": np.array(state.snapshot_t, dtype=float),
         "snapshot_u": np.array(state.snapshot_u, dtype=float).reshape(shape),
         "snapshot_v": np.array(state.snapshot_v, dtype=float).reshape(shape),
+        "out": np.asarray(state.out, dtype=float),  # the mass out per open part (empty: a closed silo)
     }
     scalars = {
         "version": CHECKPOINT_VERSION,
@@ -525,6 +526,7 @@ def load_checkpoint(path):
         with np.load(path, allow_pickle=False) as data:
             meta = json.loads(str(data["meta"]))
             arrays = {k: data[k] for k in ("u", "v", "snapshot_t", "snapshot_u", "snapshot_v")}
+            arrays["out"] = data["out"] if "out" in data.files else np.zeros(0)  # older: none
     except OSError as exc:
         reason = exc.strerror or str(exc)
         raise CaseError("resume", f"cannot read the checkpoint {name!r}: {reason}") from None
@@ -552,6 +554,7 @@ def load_checkpoint(path):
         v_residual=float(meta.get("v_residual", np.inf)),
         similar_since=float(meta.get("similar_since", np.nan)),
         converged=meta["converged"],
+        out=arrays["out"].copy(),
         snapshot_t=list(arrays["snapshot_t"]),
         snapshot_u=list(arrays["snapshot_u"]),
         snapshot_v=list(arrays["snapshot_v"]),
