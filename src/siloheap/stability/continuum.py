@@ -114,8 +114,7 @@ def _base(case):
                 out = -(mass(r, center) / (2 * np.pi) - c * r**2 / 2) / (material.beta * r)
             return np.where(r > 0, out, 0.0)
 
-        kinks = tuple(float(term.radius) for term in case.source if term.kind == "ball")
-        return _Base(R, True, c, w, kinks)
+        return _Base(R, True, c, w, tuple(float(r) for r in case.source.radial_breakpoints()))
     raise CaseError(
         "silo",
         f"the continuum analysis needs a 1D silo or a disk with a radially symmetric source, not a {silo.kind} silo",
