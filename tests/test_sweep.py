@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +25,9 @@ xr = pytest.importorskip("xarray")
 pytest.importorskip("zarr")
 pytest.importorskip("distributed")
 
-from siloheap.analyses.sweep import STATUS_BAD_INPUT, STATUS_OK, STATUS_PENDING, run_sweep  # noqa: E402
+from siloheap.analyses.sweep import run_sweep  # noqa: E402
 from siloheap.analyses.sweepfile import load_sweep, sweep_from_dict  # noqa: E402
-from siloheap.errors import CaseError  # noqa: E402
+from siloheap.errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_PENDING, CaseError  # noqa: E402
 from siloheap.interfaces.cli import main  # noqa: E402
 from siloheap.problem.material import Material  # noqa: E402
 from siloheap.problem.sources import Box, Source  # noqa: E402
@@ -106,7 +107,7 @@ def test_the_serial_sweep_matches_the_exact_solutions(serial_store):
     """
     ds = serial_store
     assert dict(ds.sizes) == {"source[0].intensity": 5, "material.alpha": 5, "material.beta": 2}
-    assert np.all(ds["status"].values == STATUS_OK)
+    assert np.all(ds["status"].values == EXIT_OK)
     assert np.all(ds["message"].values == "")
     for f in ds["source[0].intensity"].values:
         for a in ds["material.alpha"].values:
@@ -217,9 +218,9 @@ def test_kill_9_of_a_worker_loses_no_point(tmp_path):
             deadline = time.monotonic() + CLUSTER_START
             while time.monotonic() < deadline:
                 status = _statuses(store)
-                if status is not None and np.count_nonzero(status != STATUS_PENDING) >= 2:
+                if status is not None and np.count_nonzero(status != EXIT_PENDING) >= 2:
                     os.kill(victim, signal.SIGKILL)
-                    done_at_kill.append(int(np.count_nonzero(status != STATUS_PENDING)))
+                    done_at_kill.append(int(np.count_nonzero(status != EXIT_PENDING)))
                     return
                 time.sleep(0.01)
 
@@ -250,7 +251,7 @@ def test_the_smallest_sweep_file_works_as_written(tmp_path):
     assert ds["source[0].intensity"].values.tolist() == [0.1, 0.2, 0.4]
     assert ds["material.alpha"].values.tolist() == [0.6, 0.8, 1.0]
     assert set(ds.data_vars) == {"c", "max_U", "status", "message"}
-    assert np.all(ds["status"].values == STATUS_OK)
+    assert np.all(ds["status"].values == EXIT_OK)
     for f in (0.1, 0.2, 0.4):
         for a in (0.6, 0.8, 1.0):
             point = ds.sel({"source[0].intensity": f, "material.alpha": a})
@@ -275,7 +276,7 @@ def test_a_failing_point_is_recorded_and_the_sweep_goes_on(tmp_path):
     bad = np.zeros((3, 3), bool)
     bad[1, :] = True  # the negative intensity
     bad[:, 1] = True  # h = 0.3
-    assert np.all(status[bad] == STATUS_BAD_INPUT) and np.all(status[~bad] == STATUS_OK)
+    assert np.all(status[bad] == EXIT_BAD_INPUT) and np.all(status[~bad] == EXIT_OK)
     assert summary.failed == int(bad.sum()) == 5
     messages = ds["message"].values
     assert all("\n" not in m and m for m in messages[bad])
@@ -347,7 +348,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_store(tmp_path):
         deadline = time.monotonic() + CLUSTER_START
         while True:
             status = _statuses(store)
-            if status is not None and np.count_nonzero(status != STATUS_PENDING) >= 2:
+            if status is not None and np.count_nonzero(status != EXIT_PENDING) >= 2:
                 break
             assert process.poll() is None, "the sweep ended before it could be killed"
             assert time.monotonic() < deadline
@@ -357,14 +358,14 @@ def test_kill_9_then_resume_gives_the_uninterrupted_store(tmp_path):
     finally:
         if process.poll() is None:
             process.kill()
-    done = np.count_nonzero(_statuses(store) != STATUS_PENDING)
+    done = np.count_nonzero(_statuses(store) != EXIT_PENDING)
     assert 2 <= done < 16
     assert subprocess.run([*command, "--out", str(store), "--json"], capture_output=True, timeout=120).returncode == 0
     reference = tmp_path / "whole.zarr"
     assert subprocess.run([*command, "--out", str(reference)], capture_output=True, timeout=120).returncode == 0
     resumed, whole = xr.open_zarr(store).load(), xr.open_zarr(reference).load()
     assert resumed.identical(whole)
-    assert np.all(whole["status"].values == STATUS_OK)
+    assert np.all(whole["status"].values == EXIT_OK)
     intensity = whole["source[0].intensity"].values
     max_U, c, max_V = (whole[name].values for name in ("max_U", "c", "max_V"))
     assert np.allclose(max_U, max_U[:, :1], rtol=1e-9)
@@ -443,7 +444,7 @@ def test_the_c_star_map_is_the_stability_scan(tmp_path):
     paths = figure_c_star_map(tmp_path, quick=True)
     assert [p.name for p in paths] == ["fig_c_star_map.png", "c_star_map.json"]
     ds = xr.open_zarr(tmp_path / "c_star_map.zarr").load()
-    assert np.all(ds["status"].values == STATUS_OK)
+    assert np.all(ds["status"].values == EXIT_OK)
     numbers = json.loads((tmp_path / "c_star_map.json").read_text())
     for i, alpha in enumerate(ds["material.alpha"].values):
         data = {
@@ -464,6 +465,87 @@ def test_the_c_star_map_is_the_stability_scan(tmp_path):
         value = ds[name].values
         assert np.allclose(value[2, 2:] / 2.0, value[1, :3], rtol=1e-9, atol=1e-12)
         assert np.allclose(value[1, 2:] / 1.0, 2.0 * value[0, :3], rtol=1e-9, atol=1e-12)
+
+
+#: A bay open at both ends under a uniform rain (docs/open-edges.md §4): u = α min(x, 1 − x),
+#: v = f₀|x − 1/2|/(βα), every grain leaving through the ends.
+OPEN_TOML = """\
+[silo]
+shape = "interval"
+length = 1.0
+[boundary]
+open = ["left", "right"]
+[material]
+alpha = {alpha!r}
+[[source]]
+kind = "uniform"
+intensity = {intensity!r}
+[grid]
+h = 0.1
+[evolution]
+backend = "numpy"
+tol = 1e-4
+"""
+
+
+def _steady_json(tmp_path, capsys, method, intensity, alpha):
+    path = tmp_path / f"open-{method}-{intensity}-{alpha}.toml"
+    path.write_text(OPEN_TOML.format(intensity=float(intensity), alpha=float(alpha)))
+    assert main(["steady", str(path), "--method", method, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("method", ["exact", "evolve"])
+def test_the_steady_analysis_is_siloheap_steady_at_every_point(tmp_path, capsys, method):
+    """A sweep of ``steady`` over the rain's intensity and α: each point is ``siloheap steady --json``'s.
+
+    The exact state (docs/open-edges.md §4) u = α min(x, 1 − x), v = f₀|x − 1/2|/(βα) is piecewise
+    linear with its kinks on nodes, so the nodal volumes integrate it exactly: stored =
+    α/4 + f₀/(4βα), max height α/2, outflow = poured = f₀. The evolution's outflow balances
+    the rain: poured − stored − outflow = 0 to round-off (its mass_error).
+    """
+    intensities, alphas = [0.5, 2.0], [0.5, 1.0]
+    base = tomllib.loads(OPEN_TOML.format(intensity=1.0, alpha=1.0))
+    sweep = sweep_from_dict({
+        "case": base, "analysis": "steady", "options": {"method": method},
+        "outputs": ["method", "converged", "poured", "stored", "outflow", "max_height", "mass_error", "t_stop",
+                    "steps"],
+        "axes": {"source[0].intensity": intensities, "material.alpha": alphas},
+    })  # fmt: skip
+    store = tmp_path / "steady.zarr"
+    assert run_sweep(sweep, store, scheduler="serial").failed == 0
+    ds = xr.open_zarr(store).load()
+    assert np.all(ds["status"].values == EXIT_OK)
+    for i, f in enumerate(intensities):
+        for j, a in enumerate(alphas):
+            point = {name: ds[name].values[i, j] for name in sweep.outputs}
+            command = _steady_json(tmp_path, capsys, method, f, a)
+            for name in ("poured", "stored", "outflow", "max_height", "mass_error"):
+                assert point[name] == command[name], name
+            assert point["method"] == command["method"] == method and point["converged"] == command["converged"]
+            if method == "exact":
+                assert np.isnan(point["t_stop"]) and point["steps"] == -1 and command["t"] is None
+                assert point["stored"] == pytest.approx(a / 4 + f / (4 * a), rel=1e-12)
+                assert point["max_height"] == pytest.approx(a / 2, rel=1e-14)
+                assert point["outflow"] == pytest.approx(f, rel=1e-12)
+                assert point["poured"] == pytest.approx(f, rel=1e-12)
+            else:
+                assert (point["t_stop"], point["steps"]) == (command["t"], command["steps"])
+                assert abs(point["poured"] - point["stored"] - point["outflow"]) <= 1e-12 * point["poured"]
+
+
+def test_the_steady_analysis_refuses_what_steady_refuses(tmp_path):
+    """A closed silo has no steady state, an unknown option is not the evolution's: bad input (status 2)."""
+    base = tomllib.loads(OPEN_TOML.format(intensity=1.0, alpha=1.0))
+    closed = {k: v for k, v in base.items() if k != "boundary"}
+    for case, options, key in ((closed, {}, "boundary"), (base, {"nonsense": 1}, "options.nonsense")):
+        sweep = sweep_from_dict({"case": case, "analysis": "steady", "options": options, "outputs": ["stored"],
+                                 "axes": {"source[0].intensity": [1.0]}})  # fmt: skip
+        store = tmp_path / f"{key}.zarr"
+        run_sweep(sweep, store, scheduler="serial")
+        ds = xr.open_zarr(store).load()
+        assert ds["status"].values.tolist() == [EXIT_BAD_INPUT]
+        assert ds["message"].values[0].startswith(f"{key}:")
 
 
 def test_import_siloheap_loads_no_dask_xarray_or_zarr():

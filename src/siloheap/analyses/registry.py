@@ -4,8 +4,7 @@ Each entry of :data:`ANALYSES` is a plain function of a :class:`~siloheap.proble
 and keyword options that returns a dict of named scalars (numbers, booleans, strings),
 with the names and types it can return declared by :func:`analysis` (a sweep file's
 ``outputs`` are checked against them before anything runs, and the store's variables get
-their types from them). A new analysis is one decorated function here; ``steady`` (open
-edges) is not in the package yet and joins as one more entry.
+their types from them). A new analysis is one decorated function here.
 
 An analysis that computes its outputs but finds the point not a success (an evolution that
 does not settle) raises :class:`PointFailure` with its status and the values it has.
@@ -19,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..errors import CaseError
+from ..errors import EXIT_UNSTABLE, CaseError
 
 __all__ = ["ANALYSES", "analysis", "check_outputs", "output_types", "PointFailure"]
 
@@ -115,8 +114,6 @@ def similarity_point(case, method="fe", solver=None):
     }
 
 
-#: The command line's status of an evolution that does not settle (cli.EXIT_UNSTABLE).
-STATUS_UNSTABLE = 4
 EVOLVE_OPTIONS = ("scheme", "slope", "tol", "safety", "t_max", "max_steps", "backend")
 
 
@@ -164,7 +161,7 @@ def evolve_point(case, wall_time=None, **options):
         "instability_rate": float(instability.get("growth", math.nan)),
     }
     if result.meta["stop"] == "unstable":
-        raise PointFailure(STATUS_UNSTABLE, f"the evolution does not settle (t = {result.t:.4g})", values)
+        raise PointFailure(EXIT_UNSTABLE, f"the evolution does not settle (t = {result.t:.4g})", values)
     return values
 
 
@@ -219,3 +216,58 @@ def fill_point(case, height, roof_angle=None, method="auto"):
     with serial_blas():
         result = fill(case, height, roof_angle=roof_angle, method=method)
     return {name: float(getattr(result, name)) for name in FILL_OUTPUTS}
+
+
+#: The steady analysis' outputs: the scalar fields of siloheap.outputs.SteadySummary (``t`` as ``t_stop``).
+STEADY_OUTPUTS = {
+    "method": str, "converged": bool, "verdict": str, "poured": float, "stored": float, "outflow": float,
+    "max_height": float, "mass_error": float, "t_stop": float, "steps": int, "u_rate": float, "imbalance": float,
+}  # fmt: skip
+
+
+@analysis("steady", STEADY_OUTPUTS)
+def steady_point(case, method=None, **options):
+    """The steady state of a silo with open edges (siloheap.analyses.steady, docs/open-edges.md), on one thread.
+
+    The outputs are ``siloheap steady --json``'s scalars under the same names, ``t`` as
+    ``t_stop``; what that summary leaves empty (``t``, ``steps``, ``u_rate``, ``imbalance`` of
+    the exact state) is NaN or −1. An evolution that does not settle raises
+    :class:`PointFailure` with status 4, as the command exits.
+
+    Parameters
+    ----------
+    case : siloheap.problem.case.Case
+    method : {"exact", "evolve"}, optional
+        Default: exact where it applies (a uniform rain), else the evolution.
+    **options
+        Settings of the ``[evolution]`` table: scheme, slope, tol, safety, t_max,
+        max_steps, backend.
+    """
+    from .steady import steady
+
+    unknown = [k for k in options if k not in EVOLVE_OPTIONS]
+    if unknown:
+        raise CaseError(f"options.{unknown[0]}", f"not an option of steady ({', '.join(EVOLVE_OPTIONS)}, method)")
+    summary, _ = steady(case, method, options=case.evolution.replace(threads=1, **options))
+
+    def number(value, fill):
+        return fill if value is None else value
+
+    values = {
+        "method": str(summary.method),
+        "converged": bool(summary.converged),
+        "verdict": str(summary.verdict),
+        "poured": float(summary.poured),
+        "stored": float(summary.stored),
+        "outflow": float(summary.outflow),
+        "max_height": float(summary.max_height),
+        "mass_error": float(summary.mass_error),
+        "t_stop": float(number(summary.t, math.nan)),
+        "steps": int(number(summary.steps, -1)),
+        "u_rate": float(number(summary.u_rate, math.nan)),
+        "imbalance": float(number(summary.imbalance, math.nan)),
+    }
+    if not summary.converged:
+        message = f"the evolution does not reach its steady state (t = {summary.t:.4g})"
+        raise PointFailure(EXIT_UNSTABLE, message, values)
+    return values

@@ -24,6 +24,8 @@ Where the points run (:func:`run_sweep`):
 * ``scheduler="host:port"`` (or ``tcp://…``): an existing Dask cluster, e.g. started
   with ``dask scheduler`` and ``dask worker ADDRESS --nthreads 1``.
 
+A point's status is the command line's exit status of the same outcome
+(:mod:`siloheap.errors`, their one home), and −1 (``EXIT_PENDING``) until it has run.
 The client alone writes the store, so the workers need no access to it.
 
 References
@@ -39,7 +41,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CaseError, EvolutionError
+from ..errors import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_INTERNAL,
+    EXIT_OK,
+    EXIT_PENDING,
+    EXIT_WORKER_LOST,
+    CaseError,
+    EvolutionError,
+)
 from ..outputs import SweepSummary
 from .sweepfile import load_sweep
 
@@ -53,18 +64,8 @@ __all__ = [
     "pending_points",
     "store_path",
     "local_cluster",
-    "STATUS_PENDING",
-    "STATUS_OK",
-    "STATUS_FAILED",
-    "STATUS_BAD_INPUT",
-    "STATUS_INTERNAL",
-    "STATUS_WORKER_LOST",
 ]
 
-#: Statuses of a point: the command line's exit statuses (siloheap.interfaces.cli), and −1.
-STATUS_PENDING, STATUS_OK, STATUS_FAILED, STATUS_BAD_INPUT, STATUS_INTERNAL = -1, 0, 1, 2, 70
-#: A point whose worker died each time Dask ran it (distributed's allowed-failures).
-STATUS_WORKER_LOST = 137
 #: The longest message kept for a point (its first line).
 MESSAGE_CHARS = 300
 #: What a worker's environment fixes before it starts: one thread for numba and BLAS.
@@ -112,22 +113,22 @@ def run_point(index, data, analysis, options, outputs):
     try:
         case = Case.from_dict(data)
         values = ANALYSES[analysis](case, **options)
-        status, message = STATUS_OK, ""
+        status, message = EXIT_OK, ""
     except PointFailure as exc:
         values, status, message = exc.values, exc.status, str(exc)
     except CaseError as exc:
-        values, status, message = {}, STATUS_BAD_INPUT, str(exc)
+        values, status, message = {}, EXIT_BAD_INPUT, str(exc)
     except EvolutionError as exc:
-        values, status, message = {}, STATUS_FAILED, f"evolution failed: {exc}"
+        values, status, message = {}, EXIT_FAILED, f"evolution failed: {exc}"
     except TypeError as exc:
         # an option the analysis does not take: bad input, as on the command line
         bad = "argument" in str(exc)
-        values, status = {}, STATUS_BAD_INPUT if bad else STATUS_INTERNAL
+        values, status = {}, EXIT_BAD_INPUT if bad else EXIT_INTERNAL
         message = f"options: {exc}" if bad else f"internal error: TypeError: {exc}"
     except (ArithmeticError, MemoryError, ValueError, RuntimeError, np.linalg.LinAlgError) as exc:
-        values, status, message = {}, STATUS_FAILED, f"{type(exc).__name__}: {exc}"
+        values, status, message = {}, EXIT_FAILED, f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a point's bug is recorded, the sweep goes on
-        values, status, message = {}, STATUS_INTERNAL, f"internal error: {type(exc).__name__}: {exc}"
+        values, status, message = {}, EXIT_INTERNAL, f"internal error: {type(exc).__name__}: {exc}"
     kept = {name: values[name] for name in outputs if name in values}
     return tuple(index), status, _one_line(message), kept
 
@@ -152,7 +153,7 @@ def create_store(sweep, path):
     for name in sweep.outputs:
         kind = types[name]
         variables[name] = (dims, np.full(shape, FILL[kind], dtype=DTYPES[kind]))
-    variables["status"] = (dims, np.full(shape, STATUS_PENDING, dtype=np.int16))
+    variables["status"] = (dims, np.full(shape, EXIT_PENDING, dtype=np.int16))
     variables["message"] = (dims, np.full(shape, "", dtype=object))
     ds = xr.Dataset(variables, coords=coords, attrs={SWEEP_ATTR: sweep.to_json(), "title": sweep.title,
                                                       "analysis": sweep.analysis})  # fmt: skip
@@ -192,7 +193,7 @@ def open_store(sweep, path):
 def pending_points(sweep, group):
     """The indices of the points not yet run (status −1), in C order."""
     status = np.asarray(group["status"][...])
-    return [index for index in sweep.indices() if status[index] == STATUS_PENDING]
+    return [index for index in sweep.indices() if status[index] == EXIT_PENDING]
 
 
 def _write(group, sweep, result):
@@ -306,7 +307,7 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
         points=sweep.size,
         skipped=sweep.size - len(todo),
         run=len(todo),
-        failed=int(np.count_nonzero((status != STATUS_OK) & (status != STATUS_PENDING))),
+        failed=int(np.count_nonzero((status != EXIT_OK) & (status != EXIT_PENDING))),
         store=str(store),
         scheduler=used,
         workers=n,
@@ -335,7 +336,7 @@ def _run_dask(sweep, group, payloads, scheduler, workers, bar):
             try:
                 result = future.result()
             except Exception as exc:  # the worker running it died each time (distributed's allowed-failures)
-                result = (where[future.key], STATUS_WORKER_LOST, _one_line(f"the worker running it died: {exc}"), {})
+                result = (where[future.key], EXIT_WORKER_LOST, _one_line(f"the worker running it died: {exc}"), {})
             _write(group, sweep, result)
             bar.update(1)
         return used, n

@@ -10,7 +10,7 @@ signal when interrupted by SIGINT, SIGTERM or SIGHUP (130, 143, 129).
 import argparse
 import sys
 
-from ..errors import CaseError
+from ..errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERNAL, EXIT_IO, EXIT_OK, CaseError
 from ..problem.options import SCHEMES
 from ..version import __version__
 from .arguments import (
@@ -24,15 +24,7 @@ from .arguments import (
     scheduler_options,
     times,
 )
-from .commands import (
-    COMMANDS,
-    EXIT_BAD_INPUT,
-    EXIT_FAILED,
-    EXIT_INTERNAL,
-    EXIT_IO,
-    EXIT_OK,
-    NUMERICAL_FAILURES,
-)
+from .commands import COMMANDS, NUMERICAL_FAILURES
 from .printing import error_line
 
 __all__ = ["main"]
@@ -95,9 +87,6 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--modes", type=positive_int, default=4, help="eigenvalues to compute (default 4)")
     p.add_argument("--scan", action="store_true", help="scan the intensity and locate the critical c*")
-    p.add_argument(
-        "--scheme", choices=SCHEMES, help="the scheme linearised: conservative or second (default: the case's)"
-    )
     p.add_argument(
         "--continuum",
         action="store_true",

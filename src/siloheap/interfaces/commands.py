@@ -4,13 +4,20 @@ A command takes the parsed arguments and returns its exit status (docs/outputs.m
 what each prints; the README lists the statuses).
 """
 
-import dataclasses
 import math
 from pathlib import Path
 
-from ..errors import CaseError, EvolutionError
+from ..errors import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILED,
+    EXIT_INTERNAL,
+    EXIT_IO,
+    EXIT_OK,
+    EXIT_UNSTABLE,
+    CaseError,
+    EvolutionError,
+)
 from ..outputs import CheckSummary, EvolutionSummary, SimilaritySummary
-from ..problem.options import SECOND
 from .arguments import (
     OUT_SUFFIXES,
     PLOT_SUFFIXES,
@@ -49,9 +56,7 @@ __all__ = [
     "cmd_view",
 ]
 
-#: Exit statuses (documented in the README).
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_IO, EXIT_UNSTABLE = 0, 1, 2, 3, 4
-EXIT_INTERNAL = 70
+#: The exit statuses live in siloheap.errors (documented in the README); imported here for the commands.
 #: Exceptions that report a numerical failure on the case (exit 1, one line): Newton or
 #: an iterative solver that does not converge, an exactly singular factorisation
 #: (RuntimeError, scipy's ArpackNoConvergence among them), a floating-point trap or
@@ -309,7 +314,7 @@ def cmd_stability(args):
     from ..problem.case import load_case
     from ..stability.analysis import stability
     from ..stability.scan import scan
-    from ..stability.state import scheme_order, similarity_state
+    from ..stability.state import similarity_state
 
     case = load_case(args.case)
     if args.orders is not None and not args.continuum:
@@ -317,21 +322,14 @@ def cmd_stability(args):
     if args.continuum:
         if args.scan:
             raise CaseError("--scan", "not with --continuum")
-        if args.scheme is not None:
-            raise CaseError("--scheme", "not with --continuum (the continuum has no scheme)")
         return _continuum_stability(case, args)
     if case.source.time_dependent:
         raise CaseError("source", "a moving or time-dependent source has no similarity state to linearise about")
-    if args.scheme is not None:
-        case = dataclasses.replace(case, evolution=case.evolution.replace(scheme=args.scheme))
-    if case.evolution.scheme not in ("conservative", SECOND):
+    if (case.evolution.scheme, case.evolution.slope) != ("conservative", "godunov"):
         raise CaseError(
-            "--scheme" if args.scheme is not None else "evolution.scheme",
-            f"the stability analysis linearises the conservative or the second scheme (got {case.evolution.scheme!r})",
+            "evolution.scheme", "the stability analysis linearises the default scheme (conservative, godunov)"
         )
-    if case.evolution.slope != "godunov":
-        raise CaseError("evolution.slope", "the stability analysis linearises the Godunov slope")
-    state = similarity_state(case, order=scheme_order(case))
+    state = similarity_state(case)
     result = stability(case, modes=args.modes, state=state)
     summary = result.to_dict()
     if args.scan:
@@ -348,8 +346,7 @@ def cmd_stability(args):
         print(to_json(summary))
         return EXIT_OK
     verdict = "unstable" if result.sigma > 0 else "stable"
-    scheme = ", second-order scheme" if scheme_order(case) == 2 else ""
-    print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}{scheme}): {verdict}")
+    print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}): {verdict}")
     print(f"  {'sigma':>12} {'omega':>12}")
     for z in result.eigenvalues:
         print(f"  {z.real:12.5g} {abs(z.imag):12.5g}")
