@@ -88,6 +88,9 @@ def build_parser():
     p.add_argument("--modes", type=positive_int, default=4, help="eigenvalues to compute (default 4)")
     p.add_argument("--scan", action="store_true", help="scan the intensity and locate the critical c*")
     p.add_argument(
+        "--scheme", choices=SCHEMES, help="the scheme linearised: conservative or second (default: the case's)"
+    )
+    p.add_argument(
         "--continuum",
         action="store_true",
         help="the continuum model's modes per angular order (1D silos; disks with a centred radial source)",

@@ -4,6 +4,7 @@ A command takes the parsed arguments and returns its exit status (docs/outputs.m
 what each prints; the README lists the statuses).
 """
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from ..errors import (
     EvolutionError,
 )
 from ..outputs import CheckSummary, EvolutionSummary, SimilaritySummary
+from ..problem.options import SECOND
 from .arguments import (
     OUT_SUFFIXES,
     PLOT_SUFFIXES,
@@ -314,7 +316,7 @@ def cmd_stability(args):
     from ..problem.case import load_case
     from ..stability.analysis import stability
     from ..stability.scan import scan
-    from ..stability.state import similarity_state
+    from ..stability.state import scheme_order, similarity_state
 
     case = load_case(args.case)
     if args.orders is not None and not args.continuum:
@@ -322,14 +324,21 @@ def cmd_stability(args):
     if args.continuum:
         if args.scan:
             raise CaseError("--scan", "not with --continuum")
+        if args.scheme is not None:
+            raise CaseError("--scheme", "not with --continuum (the continuum has no scheme)")
         return _continuum_stability(case, args)
     if case.source.time_dependent:
         raise CaseError("source", "a moving or time-dependent source has no similarity state to linearise about")
-    if (case.evolution.scheme, case.evolution.slope) != ("conservative", "godunov"):
+    if args.scheme is not None:
+        case = dataclasses.replace(case, evolution=case.evolution.replace(scheme=args.scheme))
+    if case.evolution.scheme not in ("conservative", SECOND):
         raise CaseError(
-            "evolution.scheme", "the stability analysis linearises the default scheme (conservative, godunov)"
+            "--scheme" if args.scheme is not None else "evolution.scheme",
+            f"the stability analysis linearises the conservative or the second scheme (got {case.evolution.scheme!r})",
         )
-    state = similarity_state(case)
+    if case.evolution.slope != "godunov":
+        raise CaseError("evolution.slope", "the stability analysis linearises the Godunov slope")
+    state = similarity_state(case, order=scheme_order(case))
     result = stability(case, modes=args.modes, state=state)
     summary = result.to_dict()
     if args.scan:
@@ -346,7 +355,8 @@ def cmd_stability(args):
         print(to_json(summary))
         return EXIT_OK
     verdict = "unstable" if result.sigma > 0 else "stable"
-    print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}): {verdict}")
+    scheme = ", second-order scheme" if scheme_order(case) == 2 else ""
+    print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}{scheme}): {verdict}")
     print(f"  {'sigma':>12} {'omega':>12}")
     for z in result.eigenvalues:
         print(f"  {z.real:12.5g} {abs(z.imag):12.5g}")
