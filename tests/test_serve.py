@@ -166,15 +166,24 @@ def test_a_bad_value_shows_the_cli_line(page, site, tmp_path, capsys):
 
 
 def test_the_answer_is_the_similarity_heap_raised_to_the_top(site):
-    """The surface sent is U + (H − max U): its peak at the height of the top, its wall values
-    fill's wall heights; the walls drawn lie on the circle |x| = 1."""
+    """The surface sent is the standing layer U − max g + H when the free surface first touches
+    the top: below the top, and with the rolling layer V on it (the standing layer alone within h
+    of the point inlet, docs/units.md §3) its peak is at the height of the top; the walls drawn
+    lie on the circle |x| = 1."""
     import numpy as np
+
+    from siloheap.analyses.fill import fill_with_heap
 
     tables = read_tables(site[1])
     answer = solve_page(tables, HEIGHT)
     assert answer["ok"]
     z = np.array(answer["surface"]["z"])
-    assert abs(z.max() - float(HEIGHT)) < 1e-12
+    case = page_case(tables)
+    heap = fill_with_heap(case, page_height(HEIGHT))[1]
+    assert np.array_equal(z, heap.U)
+    near = np.hypot(*heap.points.T) < case.h
+    assert z.max() < float(HEIGHT)
+    assert abs(np.where(near, z, z + heap.V).max() - float(HEIGHT)) < 1e-12
     wall = np.array([v for v in answer["outline"]["x"] if v is not None]), np.array(
         [v for v in answer["outline"]["y"] if v is not None]
     )

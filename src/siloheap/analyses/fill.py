@@ -9,20 +9,26 @@ and the offset k fixed by the mass balance ∫(u + v) = F t:
     k = -\frac{1}{|\Omega|}\Big(\int_\Omega U + \int_\Omega V\Big).
 
 The top is T(x) = H + tan θ · d(x), d the distance to the wall: a flat top (θ = 0) or
-a conical roof rising from the wall at height H. The standing layer first touches it
-where g = U − tan θ · d is largest, at
+a conical roof rising from the wall at height H. The heap's free surface is u + v (the
+rolling layer lies on the standing one): it first touches the top where
+g = U + V − tan θ · d is largest, at
 
 .. math::
 
     t_\mathrm{full} = \frac{S}{F}, \qquad
     S = |\Omega| H + \tan\theta \int d \;-\; A, \qquad
-    A = \int_\Omega \big(\tan\theta\, d - U + \max g\big) - \int_\Omega V ,
+    A = \int_\Omega \big(\tan\theta\, d - U - V + \max g\big) ,
 
-S the stored volume (the standing and the rolling layer), A the air between the heap
-and the top, u(x, t_full) = U(x) − max g + H the heap's height. With a flat top and a
-point inlet at the centre of a cylinder of radius R, as the rolling length ℓ → 0, U
-becomes the cone of slope α and A + ∫V → πR²·Rα − πR²·Rα/3 = (2/3)πR³α, the engineers' cone formula
-(the cylinder of the cone's height less the cone; the issue's πR²·R tan φ/3 is the cone itself).
+S the stored volume (the standing and the rolling layer), A = ∫(T − u − v) ≥ 0 the air
+between the free surface and the top (so S never exceeds the volume below the top), and
+u(x, t_full) + v(x) = U + V − max g + H the free surface. At a point inlet in 2D, V grows
+like F/(2παβ r) (Example 2): there the free surface is the falling stream's, and within
+h of the point (the case's resolution: a point inlet stands for one narrower than h) the
+touch is judged by the standing layer alone. With a flat top and a point inlet at the
+centre of a cylinder of radius R, as the rolling length ℓ → 0 with a rolling layer thin
+beside the heap, U becomes the cone of slope α and A → πR²·Rα − πR²·Rα/3 = (2/3)πR³α,
+the engineers' cone formula (the cylinder of the cone's height less the cone; the
+issue's πR²·R tan φ/3 is the cone itself).
 
 The shape U comes from the exact formulas where they exist (an interval; a disk with a
 source radially symmetric about its centre: docs/method.md §3), integrated by
@@ -44,11 +50,14 @@ import numpy as np
 
 from ..errors import CaseError
 from ..outputs import FillResult
+from ..problem import units as _units
 from ..problem.boundary import nearest_part, require_kinds
 from ..problem.domains import Disk, Interval
-from ..problem import units as _units
 
-__all__ = ["fill", "fill_with_heap", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER", "T_MAX_FACTOR"]
+__all__ = [
+    "fill", "fill_with_heap", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER",
+    "T_MAX_FACTOR",
+]  # fmt: skip
 
 FILL_METHODS = ("auto", "exact", "fe", "evolution")
 #: Panels of the Gauss–Legendre quadrature of the exact profiles over the interval or
@@ -75,8 +84,9 @@ class _Profile(NamedTuple):
     rate: float  #: F, the volume poured per unit time
     points: np.ndarray  #: (k, dim) candidate points of the touch
     U: np.ndarray  #: (k,) U there
+    V: np.ndarray  #: (k,) V there (infinite at a point inlet in 2D)
     d: np.ndarray  #: (k,) d there
-    U_wall: np.ndarray  #: U at the wall (its nodes)
+    U_wall: np.ndarray  #: U + V at the wall (its nodes): the free surface there
     result: object = None  #: the finite elements' SimilarityResult (None for the exact formulas)
 
 
@@ -111,11 +121,14 @@ def _exact_profile(case):
             c * length,
             knots[:, None],
             U[q:],
+            V[q:],
             d,
-            U[q:][[0, -1]],
+            (U[q:] + V[q:])[[0, -1]],
         )
     radius, center = float(silo.radius), np.array(silo.center)
-    breaks = [getattr(term, "radius", 0.0) if term.kind == "ball" else 0.0 for term in source]
+    # A ball's edge, and for a point inlet the edge of the disk of radius h where the touch is
+    # judged by U alone (_near_point_inlets): both are knots.
+    breaks = [term.radius if term.kind == "ball" else case.h if term.kind == "point" else 0.0 for term in source]
     r, w, knots = _gauss_panels(radius, breaks)
     U, V, c = similarity_radial(source, radius, center, material, np.concatenate([r, knots]))
     q = len(r)
@@ -124,7 +137,7 @@ def _exact_profile(case):
     area = math.pi * radius**2
     return _Profile(
         "exact", float(w @ U[:q]), float(w @ V[:q]), float(w @ (radius - r)), area, c * area,
-        points, U[q:], radius - knots, U[q:][-1:],
+        points, U[q:], V[q:], radius - knots, (U[q:] + V[q:])[-1:],
     )
 
 
@@ -148,8 +161,9 @@ def _fe_profile(case):
         result.c * area,
         result.points,
         result.U,
+        result.V,
         d,
-        result.U[wall],
+        (result.U + result.V)[wall],
         result,
     )
 
@@ -248,8 +262,9 @@ def fill_with_heap(case, height, roof_angle=None, method="auto"):
         In the case's units (SI for a case in units); ``units`` maps each field to its unit.
     heap : siloheap.results.SimilarityResult or siloheap.results.EvolutionResult
         The heap when it touches the top, for a figure: the similarity solution on its
-        nodes (the exact formulas' on the mesh of size h) with U replaced by the heap's
-        height U − max g + H, or the evolution's state then.
+        nodes (the exact formulas' on the mesh of size h) with U replaced by the standing
+        layer's height then, U − max g + H (the free surface is that + V), or the
+        evolution's state then.
 
     Raises
     ------
@@ -267,8 +282,29 @@ def fill_with_heap(case, height, roof_angle=None, method="auto"):
     else:
         result = profile.result
     d = nearest_part(case.silo.boundary_parts(), result.points)[1]
-    g = result.U - math.tan(math.radians(summary.roof_angle)) * d
+    g = _surface(case, result.points, result.U, result.V) - math.tan(math.radians(summary.roof_angle)) * d
     return summary, dataclasses.replace(result, U=result.U - float(g.max()) + summary.height)
+
+
+def _near_point_inlets(case, points):
+    """True at the points within h of a point inlet of a 2D silo, where V is the stream's (∝ 1/r).
+
+    There the touch is judged by the standing layer alone (the module's docstring); a 1D
+    point inlet's rolling layer is finite (Example 1) and needs no such exclusion.
+    """
+    points = np.asarray(points, dtype=float).reshape(len(points), -1)
+    near = np.zeros(len(points), dtype=bool)
+    if case.dim != 2:
+        return near
+    for term in case.source:
+        if term.kind == "point":
+            near |= np.linalg.norm(points - np.asarray(term.at, dtype=float), axis=1) < case.h
+    return near
+
+
+def _surface(case, points, U, V):
+    """The height the touch is judged by: U + V, and U alone within h of a 2D point inlet."""
+    return np.where(_near_point_inlets(case, points), U, U + V)
 
 
 def _fill(case, height, roof_angle, method):
@@ -300,17 +336,19 @@ def _roof_slope(roof_angle):
 
 def _result(case, p, H, tan_theta, roof_angle):
     """The fill numbers of a similarity profile (the formulas of the module's docstring)."""
-    g = p.U - tan_theta * p.d
+    g = _surface(case, p.points, p.U, p.V) - tan_theta * p.d
     top = int(np.argmax(g))
     g_max = float(g[top])
     geometric = case.silo.area * H + tan_theta * p.d_integral
-    air = tan_theta * p.d_integral - p.U_integral + p.area * g_max - p.V_integral
+    air = tan_theta * p.d_integral - p.U_integral - p.V_integral + p.area * g_max
     stored = geometric - air
     wall = p.U_wall - g_max + H
-    if float(np.min(wall)) < 0 or stored <= 0:
-        raise CaseError(
-            "height", f"the heap's similarity shape is {g_max - float(np.min(p.U_wall)):.4g} tall: H must exceed it"
-        )
+    # The standing layer u = U − max g + H then must be nowhere negative (min U is 0, at the wall
+    # or at a candidate point): a lower H would be reached by the rolling layer alone, before the
+    # heap had its similarity shape.
+    foot = min(float(np.min(p.U)), 0.0)
+    if foot - g_max + H < 0 or stored <= 0:
+        raise CaseError("height", f"the heap's similarity shape is {g_max - foot:.4g} tall: H must exceed it")
     density = case.material.bulk_density
     return FillResult(
         method=p.method,
@@ -342,7 +380,7 @@ def _top_distance_integral(case):
 
 
 def _by_evolution(case, H, tan_theta, roof_angle):
-    """The evolution from the empty silo until the standing layer first reaches the top at a node."""
+    """The evolution from the empty silo until the free surface u + v first reaches the top at a node."""
     from ..evolution.loop import Evolution
     from ..evolution.trackers import Tracker
 
@@ -353,13 +391,18 @@ def _by_evolution(case, H, tan_theta, roof_angle):
             return []
 
     class TouchTop(Tracker):
-        """Stop ("full") at the first step where u ≥ T at a node; keep the rolling layer's volume."""
+        """Stop ("full") at the first step where u + v ≥ T at a node (u alone within h of a 2D point
+        inlet); keep the rolling layer's volume."""
 
-        def __init__(self, top):
-            self.top, self.rolling = top, math.nan
+        def __init__(self, top, near):
+            self.top, self.near, self.rolling = top, near, math.nan
+
+        def surface(self, stepper, state):
+            u, v = stepper.to_nodes(state.u), stepper.to_nodes(state.v)
+            return np.where(self.near, u, u + v)
 
         def handle(self, evolution, state):
-            return "full" if np.max(evolution.stepper.to_nodes(state.u) - self.top) >= 0 else None
+            return "full" if np.max(self.surface(evolution.stepper, state) - self.top) >= 0 else None
 
         def finalize(self, evolution, state, reason):
             self.rolling = float(evolution.stepper.mass(np.zeros_like(state.u), state.v))
@@ -370,14 +413,15 @@ def _by_evolution(case, H, tan_theta, roof_angle):
     stepper = evolution.stepper
     evolution.options = evolution.options.replace(t_max=T_MAX_FACTOR * geometric / stepper.mass_rate(0.0))
     d = nearest_part(case.silo.boundary_parts(), stepper.points)[1]
-    touch = TouchTop(H + tan_theta * d)
+    near = _near_point_inlets(case, stepper.points)
+    touch = TouchTop(H + tan_theta * d, near)
     result = evolution.run(trackers=[touch])
     if result.meta["stop"] != "full":
         raise CaseError("height", f"the heap did not reach the top by t = {result.t:.6g} (stop: {result.meta['stop']})")
     u = result.u
     stored = result.poured
-    wall = u[d <= WALL_LAYER * case.h]
-    first = int(np.argmax(u - touch.top))
+    wall = (u + result.v)[d <= WALL_LAYER * case.h]
+    first = int(np.argmax(np.where(near, u, u + result.v) - touch.top))
     density = case.material.bulk_density
     summary = FillResult(
         method="evolution",
