@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import CaseError
 from ..outputs import Comparison, Residuals, Table1Row
 
-__all__ = ["compare", "compare_runs", "table1", "TABLE1_H", "observed_orders", "fe_at_points"]
+__all__ = ["compare", "compare_runs", "table1", "table1_work", "TABLE1_H", "observed_orders", "fe_at_points"]
 
 #: The grid spacings of the paper's convergence table.
 TABLE1_H = (0.01, 0.005, 0.0025, 0.001)
@@ -186,7 +186,18 @@ def compare(case, evolution=None, solver="auto"):
     return out.to_dict()
 
 
-def table1(hs=TABLE1_H, tol=None, backend="numba"):
+def table1_work(h):
+    """The relative cost of a row of the table at spacing h: its evolution's node-steps, ∝ h⁻².
+
+    The grid has 1/h + 1 nodes and every rate of the explicit scheme's Δt rule scales
+    as 1/h (docs/method.md §5.4), so Δt ∝ h, while the time to the similarity stop hardly
+    depends on h (39.1 to 41.7 from h = 0.02 to 0.0025, tol 1e-5): steps ∝ 1/h and the
+    evolution's work ∝ h⁻². The finite-element solves (∝ 1/h) are a small part of a row.
+    """
+    return 1.0 / (h * h)
+
+
+def table1(hs=TABLE1_H, tol=None, backend="numba", report=None):
     """The paper's convergence table: f = 0.1 on [0.45, 0.55], α = β = γ = 1, Ω = (0, 1).
 
     Parameters
@@ -196,6 +207,10 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
     tol : float, optional
         Stopping tolerance of the evolution (default :data:`TABLE1_TOL`).
     backend : str
+    report : callable, optional
+        ``report(done, total, what)`` before the first row and after each: the work done
+        and the whole table's, in the units of :func:`table1_work` (a progress line's
+        estimate of the time left), and what has just finished.
 
     Returns
     -------
@@ -207,12 +222,15 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
     """
     from ..problem.case import Case
     from ..problem.domains import Interval
-    from ..problem.sources import Box
     from ..problem.options import EvolutionOptions
+    from ..problem.sources import Box
 
     tol = TABLE1_TOL if tol is None else tol
     rows = []
-    for h in hs:
+    total, done = sum(table1_work(h) for h in hs), 0.0
+    if report is not None:
+        report(done, total, f"h = {hs[0]:g} (row 1 of {len(hs)})" if len(hs) else "no rows")
+    for k, h in enumerate(hs):
         clock = time.perf_counter()
         options = EvolutionOptions(tol=tol, backend=backend)
         case = Case(silo=Interval(1.0), source=[Box([0.45], [0.55], 0.1)], h=h, evolution=options)
@@ -230,6 +248,10 @@ def table1(hs=TABLE1_H, tol=None, backend="numba"):
                 seconds=time.perf_counter() - clock,
             ).to_dict()
         )
+        done += table1_work(h)
+        if report is not None:
+            following = f"; next h = {hs[k + 1]:g}" if k + 1 < len(hs) else ""
+            report(done, total, f"h = {h:g} done (row {k + 1} of {len(hs)}{following})")
     orders = {}
     for key in ("U_fe", "U_fd", "V_fe", "V_fd"):
         errors = [row[key] for row in rows]

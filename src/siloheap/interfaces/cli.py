@@ -88,6 +88,9 @@ def build_parser():
     p.add_argument("--modes", type=positive_int, default=4, help="eigenvalues to compute (default 4)")
     p.add_argument("--scan", action="store_true", help="scan the intensity and locate the critical c*")
     p.add_argument(
+        "--progress", action=argparse.BooleanOptionalAction, help="progress line of --scan (default: on a terminal)"
+    )
+    p.add_argument(
         "--scheme", choices=SCHEMES, help="the scheme linearised: conservative or second (default: the case's)"
     )
     p.add_argument(
@@ -104,6 +107,7 @@ def build_parser():
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--tol", type=positive_float, help="stopping tolerance of the evolution (default 1e-5)")
     p.add_argument("--h", type=times, help="comma-separated grid spacings (default 0.01,0.005,0.0025,0.001)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, help="progress line (default: on a terminal)")
 
     p = sub.add_parser("view", help="a saved result as one self-contained HTML page (3D, time slider)")
     p.add_argument("result", help="a result saved with --out (.npz)")

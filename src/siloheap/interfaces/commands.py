@@ -338,17 +338,25 @@ def cmd_stability(args):
         )
     if case.evolution.slope != "godunov":
         raise CaseError("evolution.slope", "the stability analysis linearises the Godunov slope")
-    state = similarity_state(case, order=scheme_order(case))
-    result = stability(case, modes=args.modes, state=state)
-    summary = result.to_dict()
-    if args.scan:
-        import numpy as np
+    from .progress import PartsProgress
 
-        # Intensities over four decades around the natural scale βL/γ of the critical c*
-        # (measured c* = 0.18 βL/γ for the 1D box, 0.13 for the square's central ball).
-        lower, upper = case.silo.bounds()
-        natural = case.material.beta * float(np.max(upper - lower)) / case.material.gamma
-        table = scan(case, cs=natural * np.geomspace(1e-3, 10.0, SCAN_POINTS), state=state)
+    progress = PartsProgress(args.progress if args.scan else False, "stability --scan")
+    progress(0, 1, "the similarity state (its evolution, then Newton's polish)")
+    try:
+        state = similarity_state(case, order=scheme_order(case))
+        result = stability(case, modes=args.modes, state=state)
+        summary = result.to_dict()
+        if args.scan:
+            import numpy as np
+
+            # Intensities over four decades around the natural scale βL/γ of the critical c*
+            # (measured c* = 0.18 βL/γ for the 1D box, 0.13 for the square's central ball).
+            lower, upper = case.silo.bounds()
+            natural = case.material.beta * float(np.max(upper - lower)) / case.material.gamma
+            table = scan(case, cs=natural * np.geomspace(1e-3, 10.0, SCAN_POINTS), state=state, report=progress)
+    finally:
+        progress.close()
+    if args.scan:
         summary["c_star"] = table["c_star"]
         summary["rows"] = table["rows"]
     if args.json:
@@ -404,7 +412,13 @@ def cmd_table1(args):
     for h in hs:
         if not (h > 0 and abs(round(1 / h) - 1 / h) < 1e-6 * (1 / h)):
             raise CaseError("--h", f"every spacing must divide 1 (got {h})")
-    table = table1(hs, tol=args.tol)
+    from .progress import PartsProgress
+
+    progress = PartsProgress(args.progress, "table1", warmup=1)
+    try:
+        table = table1(hs, tol=args.tol, report=progress)
+    finally:
+        progress.close()
     if args.json:
         print(to_json(table))
         return

@@ -12,6 +12,7 @@ References
 docs/stability.md.
 """
 
+import math
 import time
 
 import numpy as np
@@ -24,7 +25,7 @@ from .state import similarity_state
 __all__ = ["scan"]
 
 
-def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, xtol=1e-5, **options):
+def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, xtol=1e-5, report=None, **options):
     """The leading growth rate σ(c) over intensities, and the critical intensity c*.
 
     The similarity state is computed once (U is the same for every intensity, V
@@ -45,6 +46,11 @@ def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, x
     refine : bool
         Refine c* by Brent's method on σ(c) within the first bracket where σ changes
         sign (to ``xtol`` in c); otherwise c* is the linear interpolant's root.
+    report : callable, optional
+        ``report(done, total, what)`` once the state is ready and after each eigenvalue
+        solve: solves done and expected (every intensity of the scan, then for Brent's
+        refinement the bisection's count log₂(bracket/xtol), a bound it rarely reaches:
+        its estimate of the time left errs long), and what has just finished.
     **options
         Passed on as in :func:`siloheap.stability.analysis.stability` (shift,
         frequencies, omega_max).
@@ -68,6 +74,13 @@ def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, x
     A, B = state.semi.parts(state.U, state.V)
     null = state.semi.null_vectors()
     per_c = []
+    expected = [len(cs)]
+
+    def tell(what):
+        if report is not None:
+            report(len(per_c), max(expected[0], len(per_c)), what)
+
+    tell(f"similarity state ready (n = {state.semi.n}); {len(cs)} intensities to scan")
 
     def leading(c):
         t0 = time.perf_counter()
@@ -78,7 +91,9 @@ def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, x
             omega_max=resolve_omega_max(options.get("omega_max"), scaled),
         )  # fmt: skip
         per_c.append(time.perf_counter() - t0)
-        return complex(lam[0])
+        z = complex(lam[0])
+        tell(f"c = {c:.4g}: sigma = {z.real:.3g}")
+        return z
 
     rows = []
     for c in cs:
@@ -95,7 +110,10 @@ def scan(case, cs=None, scales=None, modes=1, state=None, h=None, refine=True, x
     if refine and bracket is not None:
         from scipy.optimize import brentq
 
+        expected[0] += math.ceil(math.log2(max((bracket[1] - bracket[0]) / xtol, 2.0)))
         c_star = brentq(lambda c: leading(c).real, *bracket, xtol=xtol)
+        expected[0] = len(per_c)
+        tell(f"c* = {c_star:.6g} (Brent's method, {len(per_c) - len(cs)} solves)")
     return {
         "c_star": c_star,
         "c_star_interpolated": c_lin,
