@@ -7,10 +7,16 @@ the bay (0, 1) × (0, 0.5) open at y = 0 (u = αy, v = f₀(0.5 − y)/(βα)), 
 the triangulation, and
 the bay (0, 2) × (0, 1) with an inner wall (u = α × the geodesic distance, fast marching).
 Writes the table of docs/open-edges.md §5 (max and L¹ errors of u and v on three grids,
-and the slopes of log error against log h). Expected run time: 3 min (quick: 10 s).
+and the slopes of log error against log h), and the grid disk's diagnosis (§5, "the disk
+on the grid"): its errors on h = 0.2 … 0.025, over the whole disk and over the compact
+K = {r ≤ 0.8, |x|, |y| ≥ 0.1}, with the open nodes held at u = 0 (the scheme) and, as a
+diagnosis only, held at α times their distance to the rim. Expected run time: 3 min
+(quick: 15 s).
 """
 
 from pathlib import Path
+
+import numpy as np
 
 from siloheap.analyses.steady import steady_orders
 from siloheap.problem.case import Case
@@ -44,7 +50,51 @@ def main(out, quick=False):
                                                            for k in ("u_max", "u_l1", "v_max", "v_l1")) + " |")  # fmt: skip
     path = Path(out) / "open_edges_orders.md"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return [path]
+    return [path, disk_on_the_grid(out, quick)]
+
+
+def disk_on_the_grid(out, quick=False):
+    """Write open_disk_grid.md: the grid disk's errors, whole and on K, with the open nodes held at 0 or at α δ.
+
+    Held at α δ (δ = 1 − r, the node's distance to the rim) is a diagnosis, not a scheme:
+    the run starts from that u at the open nodes (so its poured − stored − out is off by
+    their mass), and it shows what the staircase costs: the open nodes held at u = 0 lie
+    up to √2 h inside the rim.
+    """
+    from siloheap.evolution.loop import Evolution
+    from siloheap.evolution.state import State
+    from siloheap.solutions.steady import exact_steady
+
+    lines = ["| open nodes held at | h | u max | u L¹ | v max | v L¹ | v max on K | v L¹ on K | v max on the axes |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for held in ("0", "α δ"):
+        rows = []
+        hs = (0.2, 0.1) if quick else (0.2, 0.1, 0.05, 0.025)
+        for h in hs:
+            case = Case.from_dict({"silo": {"shape": "disk", "radius": 1.0}, "source": RAIN, "grid": {"h": h},
+                                   "boundary": {"open": ["rim"]},
+                                   "evolution": {"tol": 1e-5, "t_max": 80.0, "discretisation": "grid"}})  # fmt: skip
+            evolution = Evolution(case)
+            grid, nodes = evolution.stepper.grid, evolution.stepper.outlets.nodes
+            x, y = grid.points.T
+            r = np.hypot(x, y)
+            u0 = np.zeros(grid.n_active)
+            if held != "0":
+                u0[nodes] = np.maximum(1.0 - r[nodes], 0.0)
+            result = evolution.run(state=State(grid.from_nodes(u0, fill=0.0), np.zeros(grid.shape)))
+            exact = exact_steady(case)
+            eu, ev = np.abs(result.u - exact.u(grid.points)), np.abs(result.v - exact.v(grid.points))
+            vol = grid.to_nodes(grid.volume)
+            K = (r <= 0.8) & (np.abs(x) >= 0.1) & (np.abs(y) >= 0.1)
+            axes = (np.abs(x) < 1e-9) | (np.abs(y) < 1e-9)
+            row = (eu.max(), vol @ eu, ev.max(), vol @ ev, ev[K].max(), vol[K] @ ev[K], ev[axes].max())
+            rows.append(row)
+            lines.append(f"| {held} | {h:g} | " + " | ".join(f"{e:.3g}" for e in row) + " |")
+        slopes = np.polyfit(np.log(hs), np.log(np.array(rows)), 1)[0]
+        lines.append(f"| {held} | order | " + " | ".join(f"{s:.2f}" for s in slopes) + " |")
+    path = Path(out) / "open_disk_grid.md"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
 
 
 if __name__ == "__main__":

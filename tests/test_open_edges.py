@@ -8,7 +8,7 @@ u = α(R − r), v = f₀r/(2βα); a bay with an inner wall: u = α × the geod
 """
 
 import re
-from functools import partial
+from functools import cache, partial
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +122,18 @@ def test_bad_openings_are_refused_with_one_line(silo, opened, key, words):
 def test_similarity_refuses_an_open_case_pointing_to_steady():
     with pytest.raises(CaseError, match=r"^boundary: .*no similarity solution.*siloheap steady"):
         sh.similarity(case({"shape": "interval", "length": 1.0}, ["left"], 0.1), "fe")
+
+
+def test_siloheap_similarity_refuses_an_open_case_with_one_line_pointing_to_steady(capsys):
+    """`siloheap similarity examples/cases/bay.toml`: exit 2 before any computation, one line on
+    stderr naming the boundary and pointing to `siloheap steady`, nothing on stdout."""
+    from siloheap.interfaces.cli import main
+
+    bay = Path(__file__).resolve().parents[1] / "examples" / "cases" / "bay.toml"
+    assert main(["similarity", str(bay)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert re.match(r"^siloheap: error: boundary: .*no similarity solution.*siloheap steady", captured.err)
 
 
 # -- the open faces of the grid scheme --------------------------------------------------
@@ -346,16 +358,54 @@ def test_the_pyramid_of_an_open_square_is_reproduced_at_first_order():
     assert e["u_max"][-1] < 0.01 and e["v_max"][-1] < 0.04
 
 
-def test_an_open_disk_on_the_grid_has_its_cone():
-    """Disk, rim open: u = α(R − r) to first order on the staircase (max and L¹ at order ≥ 0.7);
-    v = f₀r/(2βα) only in L¹ away from the rim (docs/open-edges.md §5: the staircase's open
-    nodes channel the rolling layer, its max error does not fall)."""
-    c = case({"shape": "disk", "radius": 1.0}, ["rim"], 0.2, tol=1e-5, t_max=80.0, discretisation="grid")
+@cache  # the two tests below share the run at h = 0.05 with u = 0 held
+def _disk_on_the_grid(h, held):
+    """The grid disk's steady state with its open nodes held at 0 (the scheme) or, as a diagnosis,
+    at α times their distance to the rim; the errors of u and v over the disk and of v on
+    K = {r ≤ 0.8, |x|, |y| ≥ 0.1}."""
+    c = case({"shape": "disk", "radius": 1.0}, ["rim"], h, tol=1e-5, t_max=80.0, discretisation="grid",
+             backend="numba")  # fmt: skip
+    evolution = Evolution(c)
+    grid, nodes = evolution.stepper.grid, evolution.stepper.outlets.nodes
+    x, y = grid.points.T
+    r = np.hypot(x, y)
+    u0 = np.zeros(grid.n_active)
+    if held:
+        u0[nodes] = 1.0 - r[nodes]
+    result = evolution.run(state=sh.State(grid.from_nodes(u0, fill=0.0), np.zeros(grid.shape)))
+    assert result.meta["stop"] == "steady"
+    exact = exact_steady(c)
+    eu, ev = np.abs(result.u - exact.u(grid.points)), np.abs(result.v - exact.v(grid.points))
+    vol = grid.to_nodes(grid.volume)
+    K = (r <= 0.8) & (np.abs(x) >= 0.1) & (np.abs(y) >= 0.1)
+    return {"u_max": eu.max(), "u_l1": vol @ eu, "v_max": ev.max(), "v_l1": vol @ ev, "K_max": ev[K].max(),
+            "K_l1": vol[K] @ ev[K]}  # fmt: skip
+
+
+def test_an_open_disk_on_the_grid_has_its_cone_and_its_rolling_layer_in_l1():
+    """Disk, rim open, on the grid: u = α(R − r) to first order on the staircase (max and L¹ at
+    order ≥ 0.7); v = f₀r/(2βα) in L¹ (order > 0.3 over the disk, > 0.7 on K), not pointwise
+    (docs/open-edges.md §5, "the disk on the grid": the staircase's deepest open nodes gather the
+    rolling layer into channels, and its max error grows: measured 0.53, 0.62, 0.70)."""
     hs = [0.2, 0.1, 0.05]
-    e = _errors(c, hs)
+    e = [_disk_on_the_grid(h, held=False) for h in hs]
+    e = {k: np.array([row[k] for row in e]) for k in e[0]}
     for key in ("u_max", "u_l1"):
         assert order(hs, e[key]) > 0.7, key
     assert e["u_max"][-1] < 0.08
+    assert order(hs, e["v_l1"]) > 0.3 and order(hs, e["K_l1"]) > 0.7
+    assert e["v_max"][-1] > e["v_max"][0] > 0.5  # the channels: the max error does not fall
+
+
+def test_the_grid_disks_staircase_is_what_keeps_v_from_converging_away_from_the_axes():
+    """The diagnosis of docs/open-edges.md §5: with the open nodes held at α times their distance to
+    the rim (the Dirichlet datum on the rim itself, not on the staircase) v converges pointwise on
+    K at order > 0.5 (measured 0.107, 0.068, 0.044), where with u = 0 on the staircase its error on
+    K at h = 0.05 is three times as large (0.139)."""
+    hs = [0.2, 0.1, 0.05]
+    held = [_disk_on_the_grid(h, held=True)["K_max"] for h in hs]
+    assert order(hs, held) > 0.5
+    assert _disk_on_the_grid(0.05, held=False)["K_max"] > 2.5 * held[-1]
 
 
 def test_an_open_disk_on_the_mesh_has_its_cone_and_its_rolling_layer():
