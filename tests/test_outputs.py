@@ -34,7 +34,7 @@ def test_compare_fills_every_field_on_an_annulus():
     """
     out = compare(_annulus(0.1))
     exact_only = {"U_fe", "V_fe", "U_fd", "V_fd"}
-    assert set(out) == set(outputs.Comparison.keys()) - exact_only
+    assert set(out) == set(outputs.Comparison.keys()) - exact_only - {"units"}  # units: a case in units only
     for key, value in out.items():
         if isinstance(value, float):
             assert math.isfinite(value), key
@@ -51,7 +51,7 @@ def test_compare_with_an_exact_solution_has_its_errors():
     """
     case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.45], [0.55], 0.1)], h=0.05)
     out = compare(case)
-    assert set(out) == set(outputs.Comparison.keys())
+    assert set(out) == set(outputs.Comparison.keys()) - {"units"}
     assert out["V_fe"] < 1e-14
     assert out["U_fe"] < 0.05**2 and out["U_fd"] < 0.05
     assert out["exchange_residual_paper"] == pytest.approx(out["exchange_residual_fe"], abs=1e-10)

@@ -171,3 +171,100 @@ def test_inconsistent_or_missing_units_are_refused_naming_the_key(change, messag
     with pytest.raises(sh.CaseError) as info:
         sh.Case.from_dict(tables)
     assert str(info.value) == message
+
+
+#: A slice of a bay in units, and the same numbers bare: converted exactly (2 m, 0.5 m/s, 0.25 m, ...).
+BAY_IN_UNITS = """
+[silo]
+shape = "interval"
+length = "2 m"
+[material]
+alpha = 0.5
+beta = "0.5 m/s"
+gamma = "4 /s"
+[[source]]
+kind = "ball"
+center = ["1 m"]
+radius = "0.25 m"
+intensity = "0.125 m/s"
+[grid]
+h = "0.125 m"
+[evolution]
+backend = "numpy"
+"""
+BAY_BARE = (
+    BAY_IN_UNITS.replace('"2 m"', "2.0").replace('"0.5 m/s"', "0.5").replace('"4 /s"', "4.0")
+    .replace('["1 m"]', "[1.0]").replace('"0.25 m"', "0.25").replace('"0.125 m/s"', "0.125")
+    .replace('"0.125 m"', "0.125")
+)  # fmt: skip
+
+
+def _cli_json(path, *args):
+    out = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", *args, str(path), "--json"],
+                         capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    import json
+
+    return json.loads(out.stdout)
+
+
+@pytest.mark.parametrize(
+    "command, expected",
+    [
+        (["similarity", "--method", "exact"], {"c": "m/s", "U_max": "m", "V_min": "m", "V_max": "m"}),
+        (["evolve"], {"t": "s", "spread": "1", "rise_rate": "m/s", "c": "m/s", "mass": "m^2", "poured": "m^2",
+                      "mass_error": "1"}),
+    ],
+)  # fmt: skip
+def test_similarity_and_evolve_json_carry_the_units_of_a_case_in_units(write_case, command, expected):
+    """The case in units and the same SI numbers bare give the same values (SI); the case in units adds
+    the `units` map of each key with a dimension — in 1D a volume is per unit width (m², docs/units.md
+    §2: c = ∫f/L = 0.125 m/s × 0.5 m / 2 m = 0.03125 m/s by hand) — and the dimensionless one has none."""
+    with_units = _cli_json(write_case(BAY_IN_UNITS, "units.toml"), *command)
+    bare = _cli_json(write_case(BAY_BARE, "bare.toml"), *command)
+    assert "units" not in bare
+    units_map = with_units.pop("units")
+    assert units_map == expected
+    for key in ("seconds",):
+        with_units.pop(key, None), bare.pop(key, None)
+    assert with_units == bare
+    assert with_units["c"] == pytest.approx(0.125 * 0.5 / 2.0, rel=1e-14)
+
+
+def test_a_result_remembers_the_units_of_its_case(tmp_path):
+    """meta["case"] of a saved result (.npz) carries the case's units table; the case read back from it
+    is the same problem in SI with its units; the plot's axes are labelled in metres and seconds."""
+    from siloheap.interfaces import plotting
+    from siloheap.problem.options import EvolutionOptions
+
+    case = sh.Case.from_dict(__import__("tomllib").loads(BAY_IN_UNITS))
+    case = case.replace(evolution=EvolutionOptions(backend="numpy", snapshots=(0.5, 1.0), t_max=1.0))
+    run = sh.evolve(case)
+    run.save(tmp_path / "run.npz")
+    meta = sh.load_result(tmp_path / "run.npz").meta
+    assert meta["case"]["units"] == {"length": "m", "time": "s", "mass": "kg"}
+    again = sh.Case.from_dict(meta["case"])
+    assert again.units == case.units and again.problem_dict() == case.problem_dict()
+    with pytest.raises(sh.CaseError, match=r"^units.length: must be 'm'"):
+        sh.Case.from_dict({**meta["case"], "units": {"length": "ft"}})
+    drawn = []
+    original = plotting.save
+    plotting.save = lambda fig, path: (drawn.append(fig), original(fig, path))
+    try:
+        plotting.plot_result(run, tmp_path / "run.png")
+    finally:
+        plotting.save = original
+    axes = drawn[0].axes
+    assert [ax.get_xlabel() for ax in axes] == ["x (m)", "x (m)"]
+    assert [ax.get_ylabel() for ax in axes] == ["u (m)", "v (m)"]
+    assert [t.get_text() for t in axes[0].get_legend().get_texts()] == ["t = 0.5 s", "t = 1 s"]
+
+
+def test_steady_json_carries_rates_for_the_exact_steady_state(write_case):
+    """An open slice of a bay under rain f = 0.125 m/s in units: the exact steady state pours
+    f L = 0.125 × 2 = 0.25 m²/s (a rate, per metre of width) and stands α L/2 = 0.5 m high (by hand)."""
+    text = BAY_IN_UNITS.replace('kind = "ball"\ncenter = ["1 m"]\nradius = "0.25 m"\n', 'kind = "uniform"\n')
+    summary = _cli_json(write_case(text + '[boundary]\nopen = ["all"]\n'), "steady", "--method", "exact")
+    assert summary["poured"] == pytest.approx(0.25, rel=1e-14) and summary["max_height"] == pytest.approx(0.5)
+    assert summary["units"] == {"poured": "m^2/s", "stored": "m^2", "outflow": "m^2/s", "outflow_parts": "m^2/s",
+                                "max_height": "m", "mass_error": "1"}  # fmt: skip

@@ -19,9 +19,13 @@ The naming scheme
   ``seconds_fe``.
 * Rates say what rises or grows: ``rise_rate`` is the standing layer's rate of rise (it
   tends to c), ``instability_rate`` the growth rate σ of an oscillation.
+* A case given in physical units (docs/units.md) writes its values in SI and a ``units``
+  map beside them: the unit of each key its output's ``QUANTITIES`` names (a quantity of
+  :meth:`siloheap.problem.units.Units.of`), of those the output has.
 """
 
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 __all__ = [
     "Output",
@@ -82,6 +86,12 @@ class SimilaritySummary(Output):
     exchange_residual_max: float | None = optional()
     exchange_residual_l1: float | None = optional()
     out: str | None = optional()
+    units: dict | None = optional()
+
+    QUANTITIES: ClassVar[dict] = {
+        "c": "speed", "U_max": "length", "V_min": "length", "V_max": "length", "seconds": "time",
+        "exchange_residual_max": "fraction", "exchange_residual_l1": "fraction",
+    }  # fmt: skip
 
 
 @dataclass
@@ -111,6 +121,13 @@ class EvolutionSummary(Output):
     ripple_max: float | None = optional()
     ripple_orders: list | None = optional()
     ripple_frequencies: list | None = optional()
+    units: dict | None = optional()
+
+    QUANTITIES: ClassVar[dict] = {
+        "t": "time", "spread": "fraction", "rise_rate": "speed", "c": "speed", "mass": "volume", "poured": "volume",
+        "mass_error": "fraction", "instability_rate": "rate", "instability_period": "time", "mean_change": "fraction",
+        "ripple_rms": "length", "ripple_max": "length", "ripple_frequencies": "angular_frequency",
+    }  # fmt: skip
 
 
 @dataclass
@@ -161,6 +178,14 @@ class Comparison(Output):
     V_fe: float | None = optional()
     U_fd: float | None = optional()
     V_fd: float | None = optional()
+    units: dict | None = optional()
+
+    QUANTITIES: ClassVar[dict] = {
+        "U_fd_vs_fe": "length", "V_fd_vs_fe": "length", "U_paper_vs_fe": "length", "V_paper_vs_fe": "length",
+        "exchange_residual_fe": "fraction", "exchange_residual_paper": "fraction", "t_stop": "time", "c_fe": "speed",
+        "c_fd": "speed", "rise_rate": "speed", "mass_error": "fraction", "seconds_fe": "time", "seconds_fd": "time",
+        "U_fe": "length", "V_fe": "length", "U_fd": "length", "V_fd": "length",
+    }  # fmt: skip
 
 
 @dataclass
@@ -297,6 +322,13 @@ class SteadySummary(Output):
     formula: str | None = optional()
     out: str | None = optional()
     plot: str | None = optional()
+    units: dict | None = optional()
+
+    #: With ``method`` = ``exact`` poured, outflow and outflow_parts are rates (volume_rate).
+    QUANTITIES: ClassVar[dict] = {
+        "poured": "volume", "stored": "volume", "outflow": "volume", "outflow_parts": "volume",
+        "max_height": "length", "mass_error": "fraction", "t": "time", "u_rate": "fraction", "imbalance": "fraction",
+    }  # fmt: skip
 
 
 @dataclass

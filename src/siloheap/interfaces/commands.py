@@ -18,7 +18,7 @@ from ..errors import (
     CaseError,
     EvolutionError,
 )
-from ..outputs import CheckSummary, EvolutionSummary, SimilaritySummary
+from ..outputs import CheckSummary, Comparison, EvolutionSummary, SimilaritySummary
 from ..problem.options import SECOND
 from .arguments import (
     OUT_SUFFIXES,
@@ -29,7 +29,7 @@ from .arguments import (
     check_path,
     need_extra,
 )
-from .printing import error_line, finite_or_none, print_summary, to_json
+from .printing import error_line, finite_or_none, print_summary, to_json, with_units
 
 __all__ = [
     "COMMANDS",
@@ -156,7 +156,7 @@ def cmd_similarity(args):
         summary.seconds = sum(result.meta["timings"].values())
     for key in ("newton_iterations", "newton_decrement", "exchange_residual_max", "exchange_residual_l1"):
         setattr(summary, key, result.meta.get(key))
-    print_summary(summary, args.json, f"similarity solution ({args.method}) of {args.case}")
+    print_summary(with_units(summary, case), args.json, f"similarity solution ({args.method}) of {args.case}")
 
 
 def cmd_evolve(args):
@@ -234,7 +234,7 @@ def cmd_evolve(args):
         summary.ripple_max = statistics["u_max_deviation"]
         summary.ripple_orders = statistics.get("orders")
         summary.ripple_frequencies = statistics.get("frequencies")
-    print_summary(summary, args.json, f"evolution of {args.case}")
+    print_summary(with_units(summary, case), args.json, f"evolution of {args.case}")
     if statistics and statistics.get("regime"):
         return 0
     if result.meta["stop"] == "unstable":
@@ -264,8 +264,8 @@ def cmd_compare(args):
         summary = steady_orders(case, [case.h, case.h / 2, case.h / 4])
         print_summary(summary, args.json, f"steady state of {args.case}: evolution against exact")
         return
-    summary = compare(case)
-    print_summary(summary, args.json, f"comparison for {args.case}")
+    summary = Comparison(**compare(case))
+    print_summary(with_units(summary, case), args.json, f"comparison for {args.case}")
 
 
 def _outflow(result):
@@ -288,7 +288,8 @@ def cmd_steady(args):
 
         plot_steady(result, args.plot, case)
         summary.plot = args.plot
-    print_summary(summary, args.json, f"steady state of {args.case} ({summary.method})")
+    rates = dict.fromkeys(("poured", "outflow", "outflow_parts"), "volume_rate") if summary.method == "exact" else {}
+    print_summary(with_units(summary, case, **rates), args.json, f"steady state of {args.case} ({summary.method})")
     return EXIT_OK if summary.converged else EXIT_UNSTABLE
 
 

@@ -155,6 +155,21 @@ def _case(result):
     return result.meta.get("case") or {}
 
 
+def _unit(result, quantity):
+    """" (m)"-style suffix of an axis label for a result of a case in units ("" for a dimensionless one)."""
+    units = _case(result).get("units")
+    return f" ({units[quantity]})" if units and quantity in units else ""
+
+
+def _label_axes(ax, result, z=None):
+    """x and y (and z) labels with the case's length unit."""
+    length = _unit(result, "length")
+    ax.set_xlabel(f"x{length}")
+    ax.set_ylabel(f"y{length}")
+    if z is not None:
+        ax.set_zlabel(f"{z}{length}")
+
+
 def walls(result):
     """The silo's walls on a 2D result's triangulation: x, y with NaN between edges, for one line."""
     cells = np.asarray(_triangles(result))
@@ -214,9 +229,11 @@ def plot_result(result, path, title=None):
     1D: the standing and rolling layers against x (an evolution's snapshots as curves of
     u). 2D: a surface of the standing layer and level lines of the rolling layer with the
     silo's walls and inlets; for an evolution with snapshots, u along the middle line of
-    the silo at each snapshot. The title is the case's unless one is given.
+    the silo at each snapshot. The title is the case's unless one is given; the axes of a
+    case in units are labelled with them (``meta["case"]["units"]``).
     """
     upper, lower, name_u, name_v = _layers(result)
+    length, time = _unit(result, "length"), (_case(result).get("units") or {}).get("time", "")
     title = title if title is not None else _case(result).get("title") or None
     snapshots = _snapshots(result)
     if result.points.shape[1] == 1:
@@ -226,14 +243,14 @@ def plot_result(result, path, title=None):
             x = result.points[:, 0]
             order = np.argsort(x)
             for t, u in zip(*snapshots):
-                ax_u.plot(x[order], u[order], lw=1.2, label=f"t = {t:g}")
+                ax_u.plot(x[order], u[order], lw=1.2, label=f"t = {t:g} {time}".rstrip())
             name_u = "u"
             profile_axes(ax_v, ax_v, x, lower, lower)
             ax_u.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         else:
             profile_axes(ax_u, ax_v, result.points[:, 0], upper, lower)
         for ax, name in ((ax_u, name_u), (ax_v, name_v)):
-            label_profile(ax, "x", name)
+            label_profile(ax, f"x{length}", f"{name}{length}")
         fig.subplots_adjust(wspace=0.45 if snapshots else 0.3)
     else:
         sections = [(t, _section(result, u)) for t, u in zip(*snapshots)] if snapshots else []
@@ -243,15 +260,17 @@ def plot_result(result, path, title=None):
         ax_v = fig.add_subplot(1, columns, 2)
         tri = _triangles(result)
         surface(ax_u, result.points, tri, upper, title=name_u, zlabel=name_u)
-        level_lines(ax_v, result.points, tri, lower, title=f"level lines of {name_v}")
+        level_lines(ax_v, result.points, tri, lower, title=f"level lines of {name_v}{length}")
+        _label_axes(ax_u, result, z=name_u)
+        _label_axes(ax_v, result)
         _mark_silo(ax_v, result)
         ax_v.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.15), ncol=2, frameon=False)
         if sections:
             ax_s = fig.add_subplot(1, columns, 3)
             for t, (x, values) in sections:
-                ax_s.plot(x, values, lw=1.2, label=f"t = {t:g}")
+                ax_s.plot(x, values, lw=1.2, label=f"t = {t:g} {time}".rstrip())
             ax_s.set_title("u along the middle line y = const, at the snapshots", fontsize=9)
-            label_profile(ax_s, "x", "u")
+            label_profile(ax_s, f"x{length}", f"u{length}")
             ax_s.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
         fig.subplots_adjust(wspace=0.5)
     if title:

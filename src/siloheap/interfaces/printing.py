@@ -11,18 +11,40 @@ __all__ = [
     "finite_or_none",
     "print_summary",
     "to_json",
+    "with_units",
 ]
 
 
+def with_units(summary, case, **quantities):
+    """The summary with its ``units`` map for a case in units (unchanged for a dimensionless case).
+
+    The keys of ``type(summary).QUANTITIES`` (``quantities`` overriding them) that the
+    summary writes with a value, each with its unit in the case's units (docs/outputs.md).
+    """
+    if case.units is None:
+        return summary
+    written = summary.to_dict()
+    named = {**type(summary).QUANTITIES, **quantities}
+    summary.units = case.units.labels(
+        {key: quantity for key, quantity in named.items() if written.get(key) is not None}, case.dim
+    )
+    return summary
+
+
 def print_summary(summary, as_json, title):
+    """A summary as JSON, or as lines ``key value`` under a title (each value with its unit, if any)."""
     if isinstance(summary, Output):
         summary = summary.to_dict()
     if as_json:
         print(to_json(summary))
         return
+    units = summary.get("units") or {}
     print(title)
     for key, value in summary.items():
-        print(f"  {key:<14} {value:.6g}" if isinstance(value, float) else f"  {key:<14} {value}")
+        if key == "units" and units:
+            continue
+        unit = f" {units[key]}" if key in units and units[key] != "1" else ""
+        print(f"  {key:<14} {value:.6g}{unit}" if isinstance(value, float) else f"  {key:<14} {value}{unit}")
 
 
 def to_json(data):

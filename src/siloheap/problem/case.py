@@ -57,7 +57,7 @@ from .sources import Source, Term
 
 __all__ = ["Case", "load_case", "TOP_KEYS"]
 
-TOP_KEYS = ("title", "silo", "material", "source", "grid", "evolution", "boundary")
+TOP_KEYS = ("title", "silo", "material", "source", "grid", "evolution", "boundary", "units")
 #: Keys of the ``[grid]`` table.
 GRID_KEYS = ("h",)
 #: The largest case file read: a case is a few hundred bytes, a polygon of the largest
@@ -132,7 +132,7 @@ class Case:
             evolution=evolution,
             title=data.get("title", ""),
             boundary=Boundary.from_table(data.get("boundary", {}), "boundary"),
-            units=_units.declared(data),
+            units=_units.Units.from_table(data["units"]) if "units" in data else _units.declared(data),
         )
 
     def to_dict(self):
@@ -159,6 +159,7 @@ class Case:
             "grid": {"h": self.h},
             "evolution": self.evolution.to_dict(),
             **({} if self.boundary.closed else {"boundary": self.boundary.to_table()}),
+            **({} if self.units is None else {"units": self.units.to_table()}),
         }
 
     def problem_dict(self):

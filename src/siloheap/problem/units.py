@@ -109,12 +109,36 @@ class Units:
     time: str = "s"
     mass: str = "kg"
 
+    @classmethod
+    def from_table(cls, table, key="units"):
+        """The ``units`` table a case written back by :meth:`Case.to_dict` carries (its numbers in SI).
+
+        Each of ``length``, ``time``, ``mass`` (all optional) must name the SI unit the case was
+        converted to: the table says that the bare numbers are SI, it converts nothing.
+        """
+        schema.check_keys(table, key, (), tuple(f.name for f in dataclasses.fields(cls)))
+        for f in dataclasses.fields(cls):
+            if f.name in table and table[f.name] != f.default:
+                raise CaseError(
+                    f"{key}.{f.name}", f"must be {f.default!r}: a case in units is in SI (got {table[f.name]!r})"
+                )
+        return cls()
+
+    def to_table(self):
+        """The ``units`` table of :meth:`Case.to_dict`."""
+        return dataclasses.asdict(self)
+
+    def labels(self, quantities, dim=2):
+        """``{key: unit}`` for a map ``{key: quantity}`` (an output's :data:`QUANTITIES`)."""
+        return {key: self.of(quantity, dim) for key, quantity in quantities.items()}
+
     def of(self, quantity, dim=2):
         """The unit of an output quantity, as a string.
 
         Parameters
         ----------
-        quantity : {"length", "time", "volume", "mass", "fraction", "volume_rate", "mass_rate", "speed"}
+        quantity : {"length", "time", "volume", "mass", "fraction", "volume_rate", "mass_rate", "speed", \
+                    "rate", "angular_frequency"}
         dim : int
             The silo's dimension: in 1D a volume is an area per unit width (m^2) and a
             mass a mass per unit width (kg/m).
@@ -127,6 +151,8 @@ class Units:
             "volume": volume,
             "mass": mass if dim == 2 else f"{mass}/{length}",
             "fraction": "1",
+            "rate": f"1/{time}",
+            "angular_frequency": f"rad/{time}",
             "volume_rate": f"{volume}/{time}",
             "mass_rate": f"{mass}/{time}" if dim == 2 else f"{mass}/({time} {length})",
             "speed": f"{length}/{time}",
