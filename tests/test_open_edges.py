@@ -302,7 +302,8 @@ def test_a_compiled_open_run_reaches_the_numpy_runs_steady_state():
     ],
 )  # fmt: skip
 def test_mass_poured_is_stored_or_out_at_every_stop(silo, opened, source):
-    """poured − stored − out ≤ 1e-12 · poured, stopped by t_max, by max_steps and at the steady state, on every shape."""
+    """poured − stored − out ≤ 1e-12 · poured, stopped by t_max and by max_steps, on every shape
+    (at the steady stop: the next test)."""
     c = case(silo, opened, 0.1, source=source, t_max=0.6)
     for options in (c.evolution, c.evolution.replace(max_steps=37)):
         r = evolve(c, options)
@@ -310,6 +311,29 @@ def test_mass_poured_is_stored_or_out_at_every_stop(silo, opened, source):
         assert abs(r.poured - r.mass - out) <= 1e-12 * r.poured
         assert r.v.min() >= 0.0
     assert out > 0
+
+
+@pytest.mark.parametrize(
+    "silo, opened, source, h",
+    [
+        ({"shape": "interval", "length": 1.0}, ["right"], [{"kind": "box", "lower": [0.2], "upper": [0.4], "intensity": 2.0}], 0.1),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], RAIN, 0.1),
+        ({"shape": "ellipse", "semi_axes": [1.0, 0.6]}, [{"angles": [80, 100]}], RAIN, 0.2),
+        ({"shape": "annulus", "radius": 1.0, "inner_radius": 0.3}, ["inner"], RAIN, 0.1),
+        ({"shape": "lshape"}, ["bottom", "left"], RAIN, 0.1),
+        ({"shape": "polygon", "vertices": [[0, 0], [1, 0], [1.2, 0.8], [0, 1]]}, [{"edge": 0}, {"edge": 2}], RAIN, 0.1),
+    ],
+)  # fmt: skip
+def test_mass_poured_is_stored_or_out_at_the_steady_stop(silo, opened, source, h):
+    """Run to the steady stop (compiled backend, tol = 1e-3): poured − stored − out ≤ 1e-12 · poured
+    on every shape (the disk: the resume test above and the orders below), and the outflow rate
+    then balances the pouring to tol."""
+    c = case(silo, opened, h, source=source, tol=1e-3, t_max=400.0, backend="numba")
+    r = evolve(c)
+    out = sum(r.meta["steady"]["outflow"].values())
+    assert r.meta["stop"] == "steady" and r.converged
+    assert abs(r.poured - r.mass - out) <= 1e-12 * r.poured
+    assert r.meta["steady"]["imbalance"] < 1e-3 and r.v.min() >= 0.0
 
 
 # -- the exact steady states, reproduced at a fitted order ------------------------------
