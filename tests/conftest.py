@@ -6,11 +6,15 @@ OpenBLAS threads while other processes ran): it runs them on one BLAS thread.
 """
 
 import os
+import shutil
 import textwrap
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
+
+#: Where the operating system's Chromium may be (the browser tests drive it; .ci/run installs it).
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 TABLE_CASE = """
 [silo]
@@ -38,3 +42,24 @@ def write_case(tmp_path):
         return path
 
     return write
+
+
+def chromium_path():
+    """The system Chromium, or None."""
+    return next((shutil.which(name) for name in CHROMIUM_NAMES if shutil.which(name)), None)
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    """Headless Chromium, the operating system's, driven by Playwright (its own browser download is
+    not used), launched once for the browser tests; skipped, with the reason, where either is absent."""
+    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser tests need playwright")
+    path = chromium_path()
+    if path is None:
+        pytest.skip("no Chromium on this machine (apt-get install chromium; .ci/run installs it)")
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=path, args=["--no-sandbox"])
+        try:
+            yield browser
+        finally:
+            browser.close()

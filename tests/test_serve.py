@@ -7,11 +7,11 @@ shown, and with the mathematics of filling: an inlet moved off the centre of a c
 makes the heap lean on one wall, so less is stored when it first touches the top (the
 issue's check, docs/interface.md). A bad value shows the CLI's own line. Skipped, with
 the reason, only where Chromium or Playwright is absent. Set SILOHEAP_SCREENSHOTS to a
-folder to keep the page's screenshot there (docs/images/serve.png was made so).
+folder to keep the page's screenshot there (this test's case; docs/images/serve.png is the
+wheat silo's, docs/units.md §4).
 """
 
 import os
-import shutil
 import threading
 from pathlib import Path
 
@@ -22,8 +22,6 @@ from siloheap.interfaces.serve import DIGITS, make_server, page_case, page_heigh
 
 pytest.importorskip("plotly", reason="siloheap serve needs plotly: pip install 'siloheap[web]'")
 
-#: Where the operating system's Chromium may be.
-CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 #: Milliseconds the page may take to answer an edit, the first one included.
 DRAW_MS = 20000
 
@@ -50,11 +48,6 @@ HEIGHT = "2"
 DRAG_PIXELS = 60
 
 
-def chromium_path():
-    """The system Chromium, or None."""
-    return next((shutil.which(name) for name in CHROMIUM_NAMES if shutil.which(name)), None)
-
-
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     case = tmp_path_factory.mktemp("serve") / "cylinder.toml"
@@ -70,29 +63,24 @@ def site(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def page(site):
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser tests need playwright")
-    path = chromium_path()
-    if path is None:
-        pytest.skip("no Chromium on this machine (apt-get install chromium; .ci/run installs it)")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=path, args=["--no-sandbox"])
-        try:
-            tab = browser.new_page(viewport={"width": 1400, "height": 860})
-            errors, elsewhere = [], []
-            tab.on("pageerror", lambda exc: errors.append(str(exc)))
-            tab.route(
-                "**/*",
-                lambda route: route.continue_()
-                if route.request.url.startswith(site[0])
-                else (elsewhere.append(route.request.url), route.abort()),
-            )
-            tab.goto(site[0])
-            _wait(tab, 1)
-            tab.errors, tab.elsewhere = errors, elsewhere
-            yield tab
-        finally:
-            browser.close()
+def page(site, chromium):
+    """A tab of conftest's Chromium on the page, every request elsewhere refused and recorded."""
+    tab = chromium.new_page(viewport={"width": 1400, "height": 860})
+    errors, elsewhere = [], []
+    tab.on("pageerror", lambda exc: errors.append(str(exc)))
+    tab.route(
+        "**/*",
+        lambda route: route.continue_()
+        if route.request.url.startswith(site[0])
+        else (elsewhere.append(route.request.url), route.abort()),
+    )
+    try:
+        tab.goto(site[0])
+        _wait(tab, 1)
+        tab.errors, tab.elsewhere = errors, elsewhere
+        yield tab
+    finally:
+        tab.close()
 
 
 def _wait(page, solves):

@@ -7,8 +7,6 @@ there is one (Example 1, docs/method.md §6). Skipped, with the reason, only whe
 Chromium or Playwright is absent.
 """
 
-import shutil
-
 import numpy as np
 import pytest
 
@@ -19,38 +17,22 @@ from siloheap.solutions.exact import example1
 
 pytest.importorskip("plotly", reason="siloheap view needs plotly: pip install 'siloheap[web]'")
 
-#: Where the operating system's Chromium may be.
-CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 #: Milliseconds a page may take to draw its first plot.
 DRAW_MS = 20000
 
 
-def chromium_path():
-    """The system Chromium, or None."""
-    for name in CHROMIUM_NAMES:
-        path = shutil.which(name)
-        if path:
-            return path
-    return None
-
-
 @pytest.fixture(scope="module")
-def page():
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser tests need playwright")
-    path = chromium_path()
-    if path is None:
-        pytest.skip("no Chromium on this machine (apt-get install chromium; .ci/run installs it)")
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=path, args=["--no-sandbox"])
-        try:
-            tab = browser.new_page(viewport={"width": 1200, "height": 700})
-            errors, network = [], []
-            tab.on("pageerror", lambda exc: errors.append(str(exc)))
-            tab.route("http*://**", lambda route: (network.append(route.request.url), route.abort()))
-            tab.errors, tab.network = errors, network
-            yield tab
-        finally:
-            browser.close()
+def page(chromium):
+    """A tab of conftest's Chromium that refuses, and records, every request to the network."""
+    tab = chromium.new_page(viewport={"width": 1200, "height": 700})
+    errors, network = [], []
+    tab.on("pageerror", lambda exc: errors.append(str(exc)))
+    tab.route("http*://**", lambda route: (network.append(route.request.url), route.abort()))
+    tab.errors, tab.network = errors, network
+    try:
+        yield tab
+    finally:
+        tab.close()
 
 
 def _open(page, html):
