@@ -77,8 +77,9 @@ def test_two_inlets_in_a_2_by_1_rectangle_are_symmetric_and_beat_a_coarse_grid()
 
 @pytest.mark.slow
 def test_the_capacity_of_a_disk_is_largest_with_the_inlet_at_the_centre():
-    """Capacity at h = 0.025, where it falls steadily with the inlet's offset (0.879066, 0.878809,
-    0.876997 at 0, 0.05, 0.1): the optimum is the centre within 2h."""
+    """Capacity at h = 0.025, flat within 1e-4 near the centre and falling beyond (0.893938, 0.893996,
+    0.892657 at offsets 0, 0.05, 0.1, the free surface u + v deciding the touch): the optimum is the
+    centre within 2h."""
     case = _disk(0.025)
     result = place(case, 1, objective="capacity", starts=1)
     assert np.linalg.norm(result.centers[0]) < 2 * case.h

@@ -233,7 +233,8 @@ def test_similarity_and_evolve_json_carry_the_units_of_a_case_in_units(write_cas
 
 def test_a_result_remembers_the_units_of_its_case(tmp_path):
     """meta["case"] of a saved result (.npz) carries the case's units table; the case read back from it
-    is the same problem in SI with its units; the plot's axes are labelled in metres and seconds."""
+    is the same problem in SI with its units; the plot's and the view's axes are labelled in metres,
+    the snapshots' times in seconds."""
     from siloheap.interfaces import plotting
     from siloheap.problem.options import EvolutionOptions
 
@@ -258,6 +259,11 @@ def test_a_result_remembers_the_units_of_its_case(tmp_path):
     assert [ax.get_xlabel() for ax in axes] == ["x (m)", "x (m)"]
     assert [ax.get_ylabel() for ax in axes] == ["u (m)", "v (m)"]
     assert [t.get_text() for t in axes[0].get_legend().get_texts()] == ["t = 0.5 s", "t = 1 s"]
+    pytest.importorskip("plotly", reason="siloheap view needs plotly")
+    from siloheap.interfaces.view import view_figure
+
+    layout = view_figure(run).layout
+    assert (layout.xaxis.title.text, layout.yaxis.title.text, layout.yaxis2.title.text) == ("x (m)", "u (m)", "v (m)")
 
 
 def test_steady_json_carries_rates_for_the_exact_steady_state(write_case):

@@ -115,6 +115,8 @@ def view_figure(result):
     from plotly.subplots import make_subplots
 
     times, upper, lower, names = layers_of(result)
+    units = (result.meta.get("case") or {}).get("units") or {}
+    length = f" ({units['length']})" if "length" in units else ""  # a case in units labels its axes
     two_d = result.points.shape[1] == 2
     ranges = [(float(a.min()), float(a.max())) for a in (upper, lower)]
     if two_d:
@@ -133,15 +135,16 @@ def view_figure(result):
     if two_d:
         for scene, (low, high), name in (("scene", ranges[0], names[0]), ("scene2", ranges[1], names[1])):
             fig.layout[scene].update(
-                xaxis_title="x", yaxis_title="y", zaxis=dict(title=name, range=[low, high or 1.0]), aspectmode="cube"
-            )
+                xaxis_title=f"x{length}", yaxis_title=f"y{length}",
+                zaxis=dict(title=f"{name}{length}", range=[low, high or 1.0]), aspectmode="cube",
+            )  # fmt: skip
     else:
         for axis, (low, high) in (("yaxis", ranges[0]), ("yaxis2", ranges[1])):
             pad = 0.05 * (high - low or 1.0)
             fig.layout[axis].update(range=[low - pad, high + pad])
-        fig.update_xaxes(title_text="x")
-        fig.layout.yaxis.title = names[0]
-        fig.layout.yaxis2.title = names[1]
+        fig.update_xaxes(title_text=f"x{length}")
+        fig.layout.yaxis.title = f"{names[0]}{length}"
+        fig.layout.yaxis2.title = f"{names[1]}{length}"
     if times is not None and len(times) > 1:
         fig.frames = [go.Frame(data=make(k), name=f"{t:.6g}") for k, t in enumerate(times)]
         steps = [
