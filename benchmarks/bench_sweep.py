@@ -8,13 +8,20 @@ The sweep runs twice into fresh stores: serially (``scheduler="serial"``), then 
 LocalCluster of one-thread worker processes (as many as the cores allowed, or --workers);
 the cluster's start is timed apart and included in the ratio. The stores must be
 identical. Prints the seconds per point, both wall times and the ratio LocalCluster /
-serial (the target on 2 cores: ≤ 0.6). Run it on a quiet machine: the ratio is the
-machine's, not the package's, when other processes hold the cores. Expected run time:
-about 1.6 × points × the time of one point.
+serial (the target on 2 cores: ≤ 0.6), and the warm-up W of a fresh process (its first
+point less its second: the imports and the first solve's setup, paid once by the serial run
+and once by every worker side by side), with the ratio it allows, (W + Nt/p)/(W + Nt) for
+N points of t seconds on p workers (docs/sweeps.md). Run it on a quiet machine: the ratio
+is the machine's, not the package's, when other processes hold the cores. Expected run
+time: about 1.6 × points × the time of one point, and three points more for W.
 """
 
 import argparse
+import json
+import os
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,6 +45,31 @@ def square_sweep(points, h):
     })  # fmt: skip
 
 
+#: A fresh process times its first point and its second (the same case): the difference is its warm-up.
+WARM_UP = """
+import json, sys, time
+from siloheap.analyses.sweep import run_point
+data, names = json.loads(sys.argv[1]), ["c"]
+times = []
+for _ in range(2):
+    clock = time.perf_counter()
+    run_point((0,), data, "similarity", {}, names)
+    times.append(time.perf_counter() - clock)
+print(json.dumps(times))
+"""
+
+
+def warm_up(sweep):
+    """The first and the second time of the sweep's first point in a fresh process of one thread."""
+    from siloheap.analyses.sweep import WORKER_ENV
+
+    out = subprocess.run(
+        [sys.executable, "-c", WARM_UP, json.dumps(sweep.case_at(sweep.indices()[0]))],
+        capture_output=True, text=True, check=True, env={**os.environ, **WORKER_ENV},
+    )  # fmt: skip
+    return json.loads(out.stdout)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=8, help="points of the sweep (default 8)")
@@ -45,6 +77,7 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, help="LocalCluster processes (default: the cores allowed)")
     args = parser.parse_args(argv)
     import xarray as xr
+    import zarr  # noqa: F401 - the client's store library, imported before either run is timed
 
     sweep = square_sweep(args.points, args.h)
     workers = args.workers or available_cores()
@@ -67,15 +100,21 @@ def main(argv=None):
         same = xr.open_zarr(work / "serial.zarr").load().identical(xr.open_zarr(work / "local.zarr").load())
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    first, second = warm_up(sweep)
     per_point = serial / args.points
     print(f"{args.points} points, h = {args.h:g}, {summary.workers} worker processes of one thread")
-    print(f"  serial                  {serial:8.2f} s   ({per_point:.2f} s per point)")
+    print(f"  serial                  {serial:8.2f} s   ({per_point:.2f} s per point, its fixed costs included)")
     print(f"  LocalCluster start      {started:8.2f} s")
     print(f"  LocalCluster sweep      {on_cluster:8.2f} s")
     print(f"  ratio LocalCluster / serial: {(started + on_cluster) / serial:.3f} "
           f"(without the start: {on_cluster / serial:.3f})")  # fmt: skip
     print(f"  stores identical: {same}")
-    if per_point < 1.0:
+    w, p, n, t = max(first - second, 0.0), summary.workers, args.points, second
+    bound = (w + n * t / p) / (w + n * t)
+    print(f"  a point in a warm process {t:.2f} s; the warm-up of a fresh process {w:.2f} s"
+          f" (its first point {first:.2f} s)")  # fmt: skip
+    print(f"  the ratio that warm-up allows without the start, (W + Nt/p)/(W + Nt): {bound:.3f}")
+    if second < 1.0:
         print("  (points under 1 s: take a smaller --h for the issue's figure)")
 
 

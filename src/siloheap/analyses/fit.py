@@ -345,11 +345,18 @@ class _Mapper:
         return self
 
     def map(self, function, *args):
+        """``[function(*fixed, item) for item in items]``, the items side by side on the cluster.
+
+        Every task carries its own arguments (a case, a scan's points: kilobytes), none
+        scattered: data scattered to the workers cannot be computed again, so a worker
+        restarted by its nanny would lose it and fail every task that needs it, and its
+        release is asynchronous (scattered under one key, a second map's data was released
+        with the first map's futures).
+        """
         *fixed, items = args
         if self.client is None:
             return [function(*fixed, item) for item in items]
-        shared = [self.client.scatter(value, broadcast=True, hash=False) for value in fixed]
-        futures = [self.client.submit(function, *shared, item, pure=False) for item in items]
+        futures = [self.client.submit(function, *fixed, item, pure=False) for item in items]
         return self.client.gather(futures)
 
     def __exit__(self, *exc):

@@ -24,6 +24,10 @@ Where the points run (:func:`run_sweep`):
 * ``scheduler="host:port"`` (or ``tcp://…``): an existing Dask cluster, e.g. started
   with ``dask scheduler`` and ``dask worker ADDRESS --nthreads 1``.
 
+On a cluster the client keeps as many points in flight as there are threads, submitting
+one as another finishes: no point waits in a worker's queue behind another while a worker
+stands idle at the end of the sweep (docs/sweeps.md, where a cluster's time goes).
+
 A point's status is the command line's exit status of the same outcome
 (:mod:`siloheap.errors`, their one home), and −1 (``EXIT_PENDING``) until it has run.
 The client alone writes the store, so the workers need no access to it.
@@ -70,6 +74,8 @@ __all__ = [
 MESSAGE_CHARS = 300
 #: What a worker's environment fixes before it starts: one thread for numba and BLAS.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+#: Tasks a LocalCluster's scheduler sends a worker per thread (local_cluster).
+WORKER_SATURATION = 1.0
 #: What a sweep needs installed (the ``sweep`` extra).
 ENGINES = ("dask", "distributed", "xarray", "zarr")
 #: The attribute of the store holding the sweep it was made for.
@@ -196,32 +202,45 @@ def pending_points(sweep, group):
     return [index for index in sweep.indices() if status[index] == EXIT_PENDING]
 
 
-def _write(group, sweep, result):
-    """One finished point into the store: its outputs, its message, and its status last."""
-    index, status, message, values = result
-    for name in sweep.outputs:
-        if name in values:
-            group[name][index] = values[name]
-    group["message"][index] = message
-    group["status"][index] = status
+class _Store:
+    """A store's arrays, each opened once (a lookup in the group reads its metadata from disk)."""
+
+    def __init__(self, group, sweep):
+        self.outputs = {name: group[name] for name in sweep.outputs}
+        self.message, self.status = group["message"], group["status"]
+
+    def write(self, result):
+        """One finished point: its outputs, its message, and its status last."""
+        index, status, message, values = result
+        for name, array in self.outputs.items():
+            if name in values:
+                array[index] = values[name]
+        self.message[index] = message
+        self.status[index] = status
 
 
 def local_cluster(workers=None):
     """A LocalCluster of worker processes, one thread each (the module's docstring says why).
+
+    Its scheduler sends a worker one task per thread (``worker-saturation`` 1.0, where
+    Dask's default 1.1 gives a one-thread worker ⌈1.1⌉ = 2: a point queued behind a
+    running one while another worker may fall idle at the end of the sweep).
 
     Parameters
     ----------
     workers : int, optional
         Default :func:`siloheap.threads.available_cores`.
     """
+    import dask
     from distributed import LocalCluster
 
     from ..threads import available_cores
 
     n = available_cores() if workers is None else int(workers)
-    return LocalCluster(
-        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env=dict(WORKER_ENV)
-    )
+    with dask.config.set({"distributed.scheduler.worker-saturation": WORKER_SATURATION}):
+        return LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env=dict(WORKER_ENV)
+        )
 
 
 def _progress_bar(total, done, enabled):
@@ -294,11 +313,12 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
     try:
         if scheduler == "serial":
             used, n = "serial", 1
+            writer = _Store(group, sweep)
             for payload in payloads:
-                _write(group, sweep, run_point(*payload))
+                writer.write(run_point(*payload))
                 bar.update(1)
         else:
-            used, n = _run_dask(sweep, group, payloads, scheduler, workers, bar)
+            used, n = _run_dask(_Store(group, sweep), payloads, scheduler, workers, bar)
     finally:
         bar.close()
         _consolidate(store)
@@ -314,7 +334,14 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
     )
 
 
-def _run_dask(sweep, group, payloads, scheduler, workers, bar):
+def _run_dask(writer, payloads, scheduler, workers, bar):
+    """The points on a Dask cluster, as many in flight as the cluster has threads.
+
+    A point is submitted when a thread is free for it (before the finished one is written),
+    so that no point waits in a worker's queue behind another while a worker is idle, on
+    any cluster whatever its scheduler's settings; an interruption loses only the points
+    running.
+    """
     from distributed import Client, as_completed
 
     cluster = None
@@ -329,15 +356,28 @@ def _run_dask(sweep, group, payloads, scheduler, workers, bar):
             raise CaseError("--scheduler", f"no Dask scheduler answers at {scheduler!r}: {exc}") from None
         used = scheduler
     try:
-        n = len(client.nthreads())
-        futures = [client.submit(run_point, *payload, pure=False) for payload in payloads]
-        where = {future.key: payload[0] for future, payload in zip(futures, payloads)}
-        for future in as_completed(futures):
+        waiting, where, running = iter(payloads), {}, as_completed()
+
+        def fill():
+            """Submit points until every thread of the cluster (as it is now) has one; its workers."""
+            threads = client.nthreads()
+            while running.count() < max(sum(threads.values()), 1):
+                payload = next(waiting, None)
+                if payload is None:
+                    break
+                future = client.submit(run_point, *payload, pure=False)
+                where[future.key] = payload[0]
+                running.add(future)
+            return len(threads)
+
+        n = fill()
+        for future in running:
+            n = max(n, fill())  # the freed thread's next point, before this one is written
             try:
                 result = future.result()
             except Exception as exc:  # the worker running it died each time (distributed's allowed-failures)
                 result = (where[future.key], EXIT_WORKER_LOST, _one_line(f"the worker running it died: {exc}"), {})
-            _write(group, sweep, result)
+            writer.write(result)
             bar.update(1)
         return used, n
     finally:
