@@ -9,8 +9,8 @@ u = U(x) + c t + k (exact for the centre inlet, the true finite elements for the
 and reports the time to full, the stored volume and mass, the effective capacity, the air
 and the heap's height at the wall; beside them the engineers' cone formula, air
 (2/3)πR³ tan φ. Writes the table as Markdown (fill_silo.md) and the results as JSON
-(fill_silo.json); docs/units.md §4 shows it (``python examples/fill_silo.py``). Expected
-run time: 5 s (2 s with quick=True).
+(fill_silo.json); docs/units.md §4 shows it (``python examples/fill_silo.py``).
+Expected run time: 5 s (2 s with quick=True).
 """
 
 import copy

@@ -34,7 +34,7 @@ The shape U comes from the exact formulas where they exist (an interval; a disk 
 source radially symmetric about its centre: docs/method.md §3), integrated by
 Gauss–Legendre panels, and from the true finite-element similarity solution elsewhere;
 ``method`` says which. ``method="evolution"`` (``siloheap fill --evolve``) instead runs the
-evolution from the empty silo until u first reaches T at a node, and reads the same
+evolution from the empty silo until u + v first reaches T at a node, and reads the same
 numbers off that state (the similarity shape is then not assumed: docs/units.md §3).
 
 References
