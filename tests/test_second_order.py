@@ -260,3 +260,74 @@ def test_stability_command_linearises_the_second_order_scheme(tmp_path, capsys):
         assert main(["stability", str(path), *args]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and option in err
+
+
+def test_second_order_decay_rate_is_the_continuums():
+    """Why second-order runs stop later than first-order ones: the transient's leading decay rate.
+    Table 1 case (c = 0.01), the leading eigenvalue σ + iω of each scheme's own linearisation at its
+    similarity state against the continuum's (docs/stability.md §4, extrapolated from 200…1600
+    cells: σ = −0.15123, ω = 0.28408). The second-order σ at h = 0.02 and 0.01 is within 1e-3 of
+    it (measured −0.1507, −0.1511), the first-order one 5e-3 and more away (measured −0.1612,
+    −0.1562: damped faster by O(h), approaching the continuum's at first order), and ω within 2e-3
+    for the second order. So the second-order run's longer transient is the model's, not the
+    scheme's or the stop rule's."""
+    from siloheap.stability.analysis import stability
+    from siloheap.stability.continuum import continuum_stability
+
+    case = table1_case(0.01)
+    lead = continuum_stability(case).leading
+    for h in (0.02, 0.01):
+        sigmas = {}
+        for order in (1, 2):
+            state = similarity_state(table1_case(h), order=order)
+            z = stability(None, modes=2, state=state).eigenvalues[0]
+            sigmas[order] = z
+        assert abs(sigmas[2].real - lead.sigma) < 1e-3
+        assert abs(abs(sigmas[2].imag) - lead.omega) < 2e-3
+        assert sigmas[1].real < lead.sigma - 5e-3
+
+
+def test_second_order_stopping_times_are_converged_in_h():
+    """The Table 1 case from the empty silo (tol 1e-5, compiled): the second-order runs stop at
+    t = 41.95, 42.43 at h = 0.02, 0.01 (within 1.5 % of each other), the first-order ones at 39.39,
+    41.71 at h = 0.02, 0.0025, rising towards the second-order time as h → 0 (42.43 − 41.71 less
+    than a third of 42.43 − 39.39). Same Δt rule (steps per unit time within 1 %): the first-order
+    scheme's extra damping of the model's slow modes (the test above) is what stops it earlier."""
+    runs = {}
+    for scheme, h in (("second", 0.02), ("second", 0.01), ("conservative", 0.02), ("conservative", 0.0025)):
+        run = sh.evolve(table1_case(h, tol=1e-5, scheme=scheme))
+        assert run.converged and run.meta["stop"] == "similarity"
+        runs[scheme, h] = run
+    t2 = runs["second", 0.01].t
+    assert abs(runs["second", 0.02].t - t2) < 0.015 * t2
+    early, late = runs["conservative", 0.02].t, runs["conservative", 0.0025].t
+    assert early < late < t2 and t2 - late < (t2 - early) / 3
+    rate = {key: run.steps / run.t for key, run in runs.items() if key[1] == 0.02}
+    assert rate["second", 0.02] == pytest.approx(rate["conservative", 0.02], rel=0.01)
+
+
+def test_source_edge_between_nodes_keeps_u_second_order_and_v_first_order_there():
+    """The 1D box with its edges half a cell off the nodes at every h (f = 0.1 on
+    [0.45 + h/2, 0.55 + h/2]: the edges on faces, as a ball's edge falls anywhere on a 2D grid),
+    against the exact solution: ‖U − u‖∞ at fitted order ≥ 1.9 (measured 2.00: 6.12e-5, 1.53e-5,
+    3.78e-6, 9.42e-7 at h = 0.01 … 0.00125), ‖V − v‖∞ first order (measured 1.00: 4.96e-4 …
+    6.20e-5) with its maximum at a node beside an edge. There u has a jump of u'' between the node
+    and its neighbour, which both upwind stencils of D⁺₂ (or D⁻₂) straddle: the slope there, and
+    so V = c/e, is O(h) off; with the edges on nodes (the Table 1 case) V is second order."""
+    rows = []
+    for h in (0.01, 0.005, 0.0025, 0.00125):
+        lower, upper = 0.45 + 0.5 * h + 1e-12, 0.55 + 0.5 * h + 1e-12
+        case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([lower], [upper], 0.1)], h=h)
+        first = similarity_state(case, order=1)
+        semi = SecondOrder.from_case(case)
+        U, V, _, residual, _ = newton_similarity(semi, first.U, first.V)
+        assert residual < 1e-10
+        U_ex, V_ex, _ = exact_at(case, semi.grid.points)
+        x = semi.grid.points[:, 0]
+        dv = np.abs(V - V_ex)
+        assert min(abs(x[dv.argmax()] - lower), abs(x[dv.argmax()] - upper)) < h
+        rows.append((np.abs(U - (U_ex - U_ex.min())).max(), dv.max()))
+    logs = np.log(np.array(rows))
+    hs = np.log([0.01, 0.005, 0.0025, 0.00125])
+    assert np.polyfit(hs, logs[:, 0], 1)[0] >= 1.9
+    assert np.polyfit(hs, logs[:, 1], 1)[0] == pytest.approx(1.0, abs=0.05)
