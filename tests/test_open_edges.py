@@ -190,10 +190,15 @@ def test_one_step_with_open_faces_balances_its_mass(silo, opened):
     ],
 )
 def test_the_compiled_open_step_equals_the_numpy_step(silo, opened, slope):
-    """The compiled walled step followed by Outlets.correct equals step_numpy(outlets=) on random
-    states to 1e-13 (both slopes), statistics and outflow per part included."""
+    """The compiled walled step followed by the compiled correction (compiled_open_step), and by
+    its numpy twin Outlets.correct, equal step_numpy(outlets=) on random states to 1e-13 (both
+    slopes), statistics and outflow per part included."""
     from siloheap.evolution.grid.kernels import numba_step
     from siloheap.evolution.grid.outlets import compiled_open_step
+
+    def numpy_correction(*args):
+        numba_step((1, 1))(*args)
+        outlets.correct(*args[:2], *args[7:9], args[6], args[9], *args[4:6])
 
     c = case(silo, opened, 0.1)
     grid = Grid(c.silo, c.h)
@@ -207,15 +212,47 @@ def test_the_compiled_open_step_equals_the_numpy_step(silo, opened, slope):
     params = step_parameters(1 / grid.h, 1 / grid.h, mat.alpha, mat.beta, mat.gamma, 0.01, 0, slope)
     args = (u, v, f, grid.mask.astype(np.uint8), 1 / grid.extents[0], 1 / grid.extents[1], params)
     results = []
-    for step in (partial(step_numpy, outlets=outlets), compiled_open_step(numba_step((1, 1)), outlets)):
+    for step in (partial(step_numpy, outlets=outlets), compiled_open_step(numba_step((1, 1)), outlets),
+                 numpy_correction):  # fmt: skip
         u1, v1, stats = np.empty_like(u), np.empty_like(v), np.empty((grid.shape[0] + 1, N_STATS))
         step(*args, u1, v1, stats)
         results.append((u1, v1, stats[-1].copy(), outlets.rate.copy()))
-    (ua, va, sa, ra), (ub, vb, sb, rb) = results
+    (ua, va, sa, ra), *compiled = results
     scale = max(np.abs(va).max(), 1.0)
-    assert np.abs(ua - ub).max() <= 1e-13 * scale and np.abs(va - vb).max() <= 1e-13 * scale
-    np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(rb, ra, rtol=1e-12, atol=0)
+    for ub, vb, sb, rb in compiled:
+        assert np.abs(ua - ub).max() <= 1e-13 * scale and np.abs(va - vb).max() <= 1e-13 * scale
+        np.testing.assert_allclose(sb, sa, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(rb, ra, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize(
+    "silo, opened, h",
+    [
+        ({"shape": "interval", "length": 1.0}, ["left", "right"], 0.02),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], 0.05),
+        ({"shape": "disk", "radius": 1.0}, [{"angles": [-60, 60]}], 0.1),
+    ],
+)  # fmt: skip
+def test_an_open_run_in_compiled_blocks_is_the_run_step_by_step(silo, opened, h):
+    """With the compiled backend an open grid run takes its steps in blocks (open_kernels.open_block):
+    the same steps, u, v, mass out and stop as the same run one step at a time, bit for bit, and
+    within 1e-12 of the numpy run."""
+    c = case(silo, opened, h, tol=1e-4, t_max=80.0, discretisation="grid", backend="numba")
+    runs = []
+    for steps in (None, 1):
+        evolution = Evolution(c)
+        if steps:
+            evolution.stepper.block_steps = steps
+        runs.append(evolution.run())
+        assert (evolution.stepper.block_end is None) == (steps == 1)
+    (blocks, single), numpy = runs, evolve(c, c.evolution.replace(backend="numpy"))
+    assert blocks.meta["stop"] == single.meta["stop"] == "steady" and blocks.steps == single.steps
+    np.testing.assert_array_equal(blocks.u, single.u)
+    np.testing.assert_array_equal(blocks.v, single.v)
+    assert blocks.t == single.t and blocks.meta["steady"] == single.meta["steady"]
+    out = sum(blocks.meta["steady"]["outflow"].values())
+    assert abs(blocks.poured - blocks.mass - out) <= 1e-12 * blocks.poured
+    assert numpy.steps == blocks.steps and np.abs(numpy.v - blocks.v).max() <= 1e-12 * blocks.v.max()
 
 
 def test_the_compiled_open_mesh_step_equals_the_numpy_step():
@@ -513,15 +550,17 @@ class _StopAfter(Tracker):
     "silo, opened, discretisation",
     [
         ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], "grid"),
+        ({"shape": "rectangle", "size": [1.0, 0.5]}, ["bottom"], "grid-blocks"),
         ({"shape": "disk", "radius": 1.0}, [{"angles": [-40, 40]}, {"angles": [140, 220]}], "mesh"),
     ],
 )  # fmt: skip
 def test_a_resumed_open_run_keeps_its_mass_out_and_equals_the_uninterrupted_run(tmp_path, silo, opened, discretisation):
     """Interrupted while the steady criteria are being held (5 steps before the stop) and resumed
-    from its checkpoint: the same steps, the same u, v and mass out per open part, bit for bit,
+    from its checkpoint (grid, grid with compiled blocks, mesh): the same steps, the same u, v and mass out per open part, bit for bit,
     and poured − stored − out ≤ 1e-12 · poured at the checkpoint and at the end."""
     h = 0.2 if discretisation == "mesh" else 0.1
-    c = case(silo, opened, h, tol=1e-4, t_max=80.0, discretisation=discretisation)
+    compiled = {"backend": "numba"} if discretisation == "grid-blocks" else {}  # uninterrupted and resumed in blocks
+    c = case(silo, opened, h, tol=1e-4, t_max=80.0, discretisation=discretisation.split("-")[0], **compiled)
     whole = evolve(c)
     assert whole.meta["stop"] == "steady"
     path = tmp_path / "state.npz"

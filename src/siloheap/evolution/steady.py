@@ -31,7 +31,7 @@ import math
 
 import numpy as np
 
-from .trackers import Tracker
+from .trackers import Horizon, Tracker
 
 __all__ = ["SteadyStop", "steady_relaxation_time", "HOLD_TIMES"]
 
@@ -108,6 +108,38 @@ class SteadyStop(Tracker):
             state.similar_since = math.nan
         state.converged = bool(state.t - state.similar_since >= self.hold_time)
         return "steady" if state.converged else None
+
+    def horizon(self, evolution, state):
+        # The run may stop once both criteria have held for hold_time: not before the time
+        # they have held since (now, when they do not hold now) plus hold_time. A stepper
+        # without blocks never asks; one with them records what handle_steps reads.
+        if not hasattr(evolution.stepper, "block_outflow"):
+            return None
+        since = state.similar_since if state.similar_since <= state.t else state.t
+        return Horizon(t=since + self.hold_time * (1.0 - 1e-9))
+
+    def handle_steps(self, evolution, state, steps):
+        # handle's arithmetic, step by step, on the block's records: the outflow per part
+        # and max |δu| of each accepted step (the grid's open blocks).
+        stepper = evolution.stepper
+        rates, changes = stepper.block_outflow, stepper.block_u_change
+        pouring = stepper.mass_rate(state.t)  # constant over a block
+        c = pouring / stepper.area
+        out, since, converged = state.out, state.similar_since, False
+        for k in range(len(steps.t)):
+            t, dt, rate = float(steps.t[k]), float(steps.dt[k]), rates[k]
+            out = out + dt * rate
+            self.u_rate = float(changes[k]) / (dt * c) if c > 0 else math.inf
+            self.imbalance = abs(float(rate.sum()) - pouring) / pouring if pouring > 0 else math.inf
+            if self.u_rate < self.tol and self.imbalance < self.tol:
+                if not since <= t:
+                    since = t
+            else:
+                since = math.nan
+            converged = bool(t - since >= self.hold_time)
+        state.out = self.out = out
+        state.similar_since, state.converged = since, converged
+        return "steady" if converged else None
 
     @property
     def outflow(self):

@@ -27,11 +27,14 @@ step is Δt Σ_i o_i v_i^{n+1} |cell_i|, exactly what v loses to the open faces,
 per open part (:attr:`Outlets.rate`). :class:`OpenGridStepper` is the grid's stepper with
 these terms: the numpy step (:func:`~siloheap.evolution.grid.scheme.step_numpy` with
 ``outlets``), or with the compiled backend the compiled step of the walled grid followed
-by :meth:`Outlets.correct`, which gives the open nodes their update — the compiled step
-leaves v^{n+1} = (v + Δt(G + f))/(1 + Δt e) there, so v + Δt(G + f) is v^{n+1}(1 + Δt e)
-with the exchange e recomputed at those nodes alone, and the open update divides it by
-1 + Δt o instead — and recomputes the step's statistics (tests compare it with the numpy
-step to round-off).
+by a correction that gives the open nodes their update — the compiled step leaves
+v^{n+1} = (v + Δt(G + f))/(1 + Δt e) there, so v + Δt(G + f) is v^{n+1}(1 + Δt e) with
+the exchange e recomputed at those nodes alone, and the open update divides it by
+1 + Δt o instead — and recomputes the step's statistics: :meth:`Outlets.correct` in
+numpy, its compiled twin :func:`~siloheap.evolution.grid.open_kernels.correct` in the
+compiled path, which also takes blocks of steps
+(:data:`~siloheap.evolution.grid.open_kernels.open_block`; tests compare them with the
+numpy step to round-off, and blocks with single steps bit for bit).
 
 References
 ----------
@@ -160,7 +163,8 @@ class Outlets:
             minus = np.where(lower >= 0, (un - u[np.maximum(lower, 0)]) * h_inv, 0.0)  # D⁻u, 0 across a wall
             plus = np.where(upper >= 0, (u[np.maximum(upper, 0)] - un) * h_inv, 0.0)  # D⁺u
             if slope == "godunov":
-                g = np.maximum(np.maximum(np.where(lower >= 0, minus, -np.inf), np.where(upper >= 0, -plus, -np.inf)), 0.0)
+                g = np.maximum(np.where(lower >= 0, minus, -np.inf), np.where(upper >= 0, -plus, -np.inf))
+                g = np.maximum(g, 0.0)
             else:
                 g = np.maximum(np.abs(minus), np.abs(plus))
             g2 = g2 + g * g
@@ -275,12 +279,20 @@ class OpenSemiDiscrete:
 
 
 def compiled_open_step(kernel, outlets):
-    """A step with the signature of ``step_numpy``: the compiled walled ``kernel``, then :meth:`Outlets.correct`."""
+    """A step with the signature of ``step_numpy``: the compiled walled ``kernel``, then the compiled
+    correction of the open nodes (:func:`~siloheap.evolution.grid.open_kernels.correct`, the twin of
+    :meth:`Outlets.correct`); the outflow per part in ``outlets.rate``."""
+    from .open_kernels import OpenFaces, correct
+
+    faces = OpenFaces(outlets)
+    arrays = faces.arrays()
 
     def step(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
         kernel(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats)
-        outlets.correct(u, v, u_out, v_out, params, stats, inv_ext_x, inv_ext_y)
+        correct(u, v, u_out, v_out, params, stats, inv_ext_x, inv_ext_y, mask, *arrays)
+        outlets.rate = faces.rate.copy()
 
+    step.faces = faces
     return step
 
 
@@ -288,9 +300,10 @@ class OpenGridStepper(GridStepper):
     """The grid's stepper on a silo with open parts: :class:`GridStepper` with :class:`Outlets`.
 
     The step is the numpy step of the scheme with the open faces' terms
-    (:func:`~siloheap.evolution.grid.scheme.step_numpy` with ``outlets``), or with the
-    compiled backend the compiled walled step and :meth:`Outlets.correct`
-    (:func:`compiled_open_step`), one step at a time (no blocks), on one thread.
+    (:func:`~siloheap.evolution.grid.scheme.step_numpy` with ``outlets``), one step at a
+    time, or with the compiled backend the compiled walled step and the compiled
+    correction of the open nodes (:func:`compiled_open_step`), in blocks of steps where
+    the source is constant (:meth:`block`), on one thread.
 
     Attributes
     ----------
@@ -309,10 +322,40 @@ class OpenGridStepper(GridStepper):
         options = case.evolution if options is None else options
         if options.backend == "numpy":
             self.kernel = partial(step_numpy, outlets=self.outlets)
-        else:
+            self.block_steps = 1
+        else:  # blocks where the walled grid would have them (a source constant from some time on)
             self.kernel = compiled_open_step(self._kernels.numba_step((1, 1)), self.outlets)
+            self._spans = self._kernels.open_spans(self._mask)
+            self.block_outflow = np.empty((self.block_steps, len(self.outlets.labels)))
+            self.block_u_change = np.empty(self.block_steps)
         self.policy = None
-        self.block_steps = 1
+
+    def block(self, u, v, u_next, v_next, t, rate, poured, target, controller, horizon, max_steps):
+        """Open steps in one compiled call (:data:`~siloheap.evolution.grid.open_kernels.open_block`), on one
+        thread; per step the outflow per open part in :attr:`block_outflow` and max |δu| in
+        :attr:`block_u_change` (what :meth:`SteadyStop.handle_steps
+        <siloheap.evolution.steady.SteadyStop.handle_steps>` reads)."""
+        from ..control import rate_for_step
+        from .open_kernels import open_block
+
+        blocks = self._blocks
+        f, mass_rate = self.sources.at(t)
+        self._control[:] = blocks.BlockControl(
+            t=t, rate=rate_for_step(rate, self.first_rate), state_rate=rate, poured=poured, target=target,
+            safety=controller.safety, time_tol=controller.time_tol, dt_min=controller.dt_min,
+            first_rate=self.first_rate, mass_rate=mass_rate, area=self.area, n_active=self.n_active,
+            dim=self.grid.dim, t_until=horizon.t, spread_below=horizon.spread, v_change_below=horizon.v_change_below,
+            max_steps=min(max_steps, self.block_steps),
+        )  # fmt: skip
+        n, end = open_block(
+            u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, self._stats,
+            self._spans, self._control, self.records, *self.kernel.faces.arrays(), self.block_outflow,
+            self.block_u_change,
+        )  # fmt: skip
+        self.block_end = blocks.BLOCK_ENDS[end]
+        if n:
+            self.outlets.rate = self.block_outflow[n - 1].copy()
+        return n, dict(zip(blocks.RECORD, self.records[:n].T.copy()))
 
     def linearisation(self, t=0.0):
         """The rate with the open faces and its Jacobian (:class:`OpenSemiDiscrete`); None for a
