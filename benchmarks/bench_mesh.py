@@ -1,5 +1,5 @@
-"""Benchmark of the mesh evolution's step: node updates per second against the Cartesian kernel and
-against a trivial stencil that moves the same data.
+"""Benchmark of the mesh evolution's step: what a mesh node update costs in grid node updates, against a
+trivial stencil that moves the same data.
 
     python benchmarks/bench_mesh.py [--sizes 1e5 1e6] [--seconds 2] [--busy]
 
@@ -7,17 +7,22 @@ Measured in one run, on this machine, at about 10⁵ and 10⁶ nodes of the unit
 (u = 0.5 (1 − r) with 1 % noise, v = 0.1 ± 10 %, the central ball's source):
 
 * ``mesh``: the compiled median-dual step (:mod:`siloheap.evolution.mesh.kernels`) on Triangle's mesh
-  (``mesh_silo``, nodes in Triangle's order) and on the same mesh with its nodes sorted along a
-  Morton (Z-order) curve;
-* ``same streams``: a trivial stencil that reads every array the mesh step reads — u, v, f, 1/|C|, |C|
-  and the slot arrays, with the gathers u[j], v[j] and u[k] of the sectors — and writes u and v, with
-  one multiply-add per value: the cost of the data movement alone on this footprint;
+  (``mesh_silo``), as the stepper runs it: u, v, f gathered into the layout's reverse Cuthill–McKee
+  order (:mod:`siloheap.evolution.mesh.layout`), u⁺ and v⁺ written back at the mesh's indices; and the
+  same step with the layout in Triangle's own node order and in a Morton (Z-order) curve's;
+* ``same streams``: a trivial stencil that reads every array the ring step reads — u, v, f, 1/|C|, |C|
+  and the rings (neighbour, T, 1/length, c, 1/(1 − c²)) with the gathers u[j], v[j] — and writes u and
+  v, with one multiply-add per value: the cost of the data movement alone on this footprint;
 * ``grid``: the Cartesian kernel (:mod:`siloheap.evolution.grid.kernels`) on the masked grid of the same disk
   with about as many active nodes.
 
 Each is timed serially (CPU time of the calling thread, best of repeated batches, so that other load on
-the machine counts as little as it can) and with numba's threads (wall-clock time, best of batches).
-Expected run time: about 3 minutes with 10⁶ nodes (meshing and building the dual take most of it).
+the machine counts as little as it can) and with numba's threads (wall-clock time, best of batches). The
+last line of each size is the issue's figure: how many grid node updates one mesh node update costs,
+serial and on threads. With ``--busy`` the whole table is measured a second time beside one busy
+background process, in the same run.
+Expected run time: about 3 minutes with 10⁶ nodes (meshing and building the dual take most of it), twice
+that with ``--busy``.
 """
 
 import argparse
@@ -42,18 +47,18 @@ ALPHA, BETA, GAMMA, DT = 1.0, 1.0, 1.0, 1e-4
 
 @numba.njit(error_model="numpy")
 def _same_streams_nodes(start, stop, u, v, f, arrays, dt, u_out, v_out):
-    ptr, node, trans, inv_len, cosine, partner, volume, inv_volume = arrays
-    for i in range(start, stop):
+    order, ptr, node, coef = arrays.ring_order, arrays.ring_ptr, arrays.ring_node, arrays.ring_coef
+    volume, inv_volume = arrays.ring_volume, arrays.ring_inv_volume
+    for m in range(start, stop):
         acc_u = 0.0
         acc_v = 0.0
-        for s in range(ptr[i], ptr[i + 1]):
+        for s in range(ptr[m], ptr[m + 1]):
             j = node[s]
-            p = partner[s]
-            q = p if p >= 0 else s
-            acc_u += trans[s] * u[j] + inv_len[s] * u[node[q]]
-            acc_v += cosine[s] * v[j]
-        u_out[i] = u[i] + dt * acc_u * volume[i]
-        v_out[i] = v[i] + dt * (acc_v + f[i]) * inv_volume[i]
+            acc_u += coef[s, 0] * u[j] + coef[s, 1] * coef[s, 3]
+            acc_v += coef[s, 2] * v[j]
+        i = order[m]
+        u_out[i] = u[m] + dt * acc_u * volume[m]
+        v_out[i] = v[m] + dt * (acc_v + f[m]) * inv_volume[m]
 
 
 @numba.njit(error_model="numpy")
@@ -106,8 +111,10 @@ def rate(call, n, seconds, clock):
     return n / best
 
 
-def mesh_rates(dual, seconds):
-    arrays = DualArrays.from_dual(dual)
+def mesh_rates(dual, seconds, order=None, streams=False):
+    """Node updates per second of the compiled step with its layout in ``order`` (None: the stepper's)
+    and, with ``streams``, of the same-streams stencil on that layout."""
+    arrays = DualArrays.from_dual(dual, order=order)
     n = dual.n_nodes
     u, v, f = heap(dual.points)
     u1, v1, stats = np.empty(n), np.empty(n), np.empty(mesh_kernels.N_STATS)
@@ -117,13 +124,16 @@ def mesh_rates(dual, seconds):
         ("threads", mesh_kernels._step_parallel, time.perf_counter),
     ):
         out[label] = rate(lambda k=kernel: k(u, v, f, arrays, ALPHA, BETA, GAMMA, DT, u1, v1, stats), n, seconds, clock)
-    streams = {}
+    if not streams:
+        return out, None
+    ring_u, ring_v, ring_f = u[arrays.ring_order], v[arrays.ring_order], f[arrays.ring_order]
+    stencil = {}
     for label, kernel, clock in (
         ("serial", same_streams_serial, time.thread_time),
         ("threads", same_streams_parallel, time.perf_counter),
     ):
-        streams[label] = rate(lambda k=kernel: k(u, v, f, arrays, DT, u1, v1), n, seconds, clock)
-    return out, streams
+        stencil[label] = rate(lambda k=kernel: k(ring_u, ring_v, ring_f, arrays, DT, u1, v1), n, seconds, clock)
+    return out, stencil
 
 
 def grid_rates(n_target, seconds):
@@ -154,52 +164,62 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=float, nargs="+", default=[1e5, 1e6])
     parser.add_argument("--seconds", type=float, default=2.0)
-    parser.add_argument("--busy", action="store_true", help="beside one busy background process")
+    parser.add_argument("--busy", action="store_true", help="measure again beside one busy background process")
     args = parser.parse_args()
     from bench_threads import busy_process  # benchmarks/ is the script's directory
 
-    with busy_process(int(args.busy)):
-        if args.busy:
+    meshes = [build(size) for size in args.sizes]
+    ratios = {"idle": table(meshes, args.seconds)}
+    if args.busy:
+        with busy_process(1):
             print("-- beside one busy background process")
-        table(args)
+            ratios["beside one busy process"] = table(meshes, args.seconds)
+    print("grid node updates per mesh node update (serial / threads):")
+    for label, rows in ratios.items():
+        for n, serial, threads in rows:
+            print(f"   {label:<26s} {n:>8d} nodes   {serial:6.2f} / {threads:6.2f}")
 
 
-def table(args):
-    """Measure and print every size."""
+def build(size):
+    """The disk's mesh of about ``size`` nodes and its dual, with the time they took."""
+    h = math.sqrt(DENSITY * math.pi / size)
+    start = time.perf_counter()
+    dual = DualMesh.from_mesh(mesh_silo(sh.Disk(1.0), h))
+    return h, dual, time.perf_counter() - start
+
+
+def table(meshes, seconds):
+    """Measure and print every size; returns (nodes, serial, threads) grid updates per mesh update."""
     print(f"threads: {numba.get_num_threads()}; load average before: {open('/proc/loadavg').read().split()[:3]}")
     print("node updates per second (serial: CPU time of the thread; threads: wall clock)")
-    for size in args.sizes:
-        h = math.sqrt(DENSITY * math.pi / size)
-        start = time.perf_counter()
-        mesh = mesh_silo(sh.Disk(1.0), h)
-        dual = DualMesh.from_mesh(mesh)
-        built = time.perf_counter() - start
-        order = morton_order(dual.points)
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        sorted_dual = DualMesh(dual.points[order], rank[dual.cells])
+    ratios = []
+    for h, dual, built in meshes:
         slots = len(dual.slot_node) / dual.n_nodes
         print(
             f"-- {dual.n_nodes} mesh nodes (h = {h:.4g}, {slots:.2f} slots a node; mesh + dual built in {built:.1f} s)"
         )
-        mesh_out, streams = mesh_rates(dual, args.seconds)
-        sorted_out, sorted_streams = mesh_rates(sorted_dual, args.seconds)
-        grid, grid_out = grid_rates(dual.n_nodes, args.seconds)
+        mesh_out, streams = mesh_rates(dual, seconds, streams=True)
+        triangle_out, _ = mesh_rates(dual, seconds, order=np.arange(dual.n_nodes))
+        morton_out, _ = mesh_rates(dual, seconds, order=morton_order(dual.points))
+        grid, grid_out = grid_rates(dual.n_nodes, seconds)
         rows = [
-            ("mesh, Triangle's order", mesh_out),
-            ("same streams, Triangle's order", streams),
-            ("mesh, Morton order", sorted_out),
-            ("same streams, Morton order", sorted_streams),
+            ("mesh (reverse Cuthill-McKee layout)", mesh_out),
+            ("same streams", streams),
+            ("mesh, layout in Triangle's order", triangle_out),
+            ("mesh, layout in Morton order", morton_out),
             (f"grid {grid.shape[1]}x{grid.shape[0]}, {grid.n_active} active", grid_out),
         ]
         for label, out in rows:
             print(f"   {label:<40s} serial {out['serial']:.3e}   threads {out['threads']:.3e}")
+        serial = grid_out["serial"] / mesh_out["serial"]
+        threads = grid_out["threads"] / mesh_out["threads"]
         print(
-            f"   mesh / grid: serial {mesh_out['serial'] / grid_out['serial']:.2f}, "
-            f"threads {mesh_out['threads'] / grid_out['threads']:.2f}; "
-            f"mesh / same streams: serial {mesh_out['serial'] / streams['serial']:.2f}"
+            f"   a mesh node update costs {serial:.1f} grid node updates serial, {threads:.1f} on threads; "
+            f"the mesh step runs at {mesh_out['serial'] / streams['serial']:.2f} of its same-streams stencil"
         )
+        ratios.append((dual.n_nodes, serial, threads))
     print(f"load average after: {open('/proc/loadavg').read().split()[:3]}")
+    return ratios
 
 
 if __name__ == "__main__":

@@ -16,9 +16,9 @@ from siloheap.discretisations.grid import Grid
 from siloheap.discretisations.mesh import courant_triangulation, mesh_silo
 from siloheap.evolution.grid import kernels, scheme
 from siloheap.evolution.mesh import kernels as mesh_kernels
-from siloheap.solutions.exact import similarity_radial
 from siloheap.evolution.mesh.kernels import DualArrays, StepStats
 from siloheap.evolution.mesh.stepper import MeshStepper
+from siloheap.solutions.exact import similarity_radial
 from siloheap.threads import PARALLEL_MIN_NODES, worth_threads
 
 ROUNDOFF = 1e-12
@@ -104,8 +104,9 @@ def _random_state(dual, seed):
 @pytest.mark.parametrize("name", MESHES)
 def test_numba_equals_numpy(name):
     """The compiled step (serial below PARALLEL_MIN_NODES, parallel above: the annulus has 3.2·10⁴
-    nodes) gives the numpy twin's u, v and statistics to round-off (measured: identical bits for u and v,
-    1e-15 relative in the sums)."""
+    nodes) gives the numpy twin's u, v and statistics to round-off: it sums each node's ring in another
+    order, with reassociation and contraction (measured: ≤ 6e-17 in u and v, values ~0.5, ≤ 5e-16
+    relative in the statistics)."""
     dual = MESHES[name]()
     arrays = DualArrays.from_dual(dual)
     n = dual.n_nodes
@@ -122,6 +123,62 @@ def test_numba_equals_numpy(name):
     np.testing.assert_allclose(v1, v0, rtol=ROUNDOFF, atol=ROUNDOFF)
     np.testing.assert_allclose(s1, s0, rtol=ROUNDOFF, atol=ROUNDOFF)
     assert s0[mesh_kernels.STATS.index("not_finite")] == 0
+
+
+@pytest.mark.parametrize("name", ["disk", "courant", "polygon"])
+def test_rings_hold_the_dual_meshs_slots_and_sectors(name):
+    """The compiled step's layout (evolution/mesh/layout.py) is the DualMesh in another order: a
+    permutation of the nodes; at each node the same slots (neighbour, T, 1/length); and each sector
+    (i; j → k) of the DualMesh — merged ones included (the Courant mesh's quadrants) — is a pair of
+    consecutive slots of i's ring (the last and the first for the closing one), the later slot carrying
+    the sector's cosine and 1/(1 − c²); no other pair carries one."""
+    from siloheap.evolution.mesh.layout import COSINE, INV_LENGTH, INV_SINE2, TRANS, rings
+
+    dual = MESHES[name]()
+    ring = rings(dual)
+    n = dual.n_nodes
+    order = ring.order
+    assert np.array_equal(np.sort(order), np.arange(n))
+    owner = np.repeat(np.arange(n), np.diff(dual.slot_ptr))
+    slots = {(i, j): (t, w) for i, j, t, w in zip(owner, dual.slot_node, dual.slot_trans, dual.slot_inv_length)}
+    sectors = {}
+    for s in np.flatnonzero(dual.slot_partner >= 0):
+        sectors[(owner[s], dual.slot_node[s], dual.slot_node[dual.slot_partner[s]])] = dual.slot_cosine[s]
+    ring_slots, ring_sectors = {}, {}
+    for m in range(n):
+        i = order[m]
+        lo, hi = ring.ptr[m], ring.ptr[m + 1]
+        neighbours = order[ring.node[lo:hi]]
+        for k in range(hi - lo):
+            s = lo + k
+            ring_slots[(i, neighbours[k])] = (ring.coef[s, TRANS], ring.coef[s, INV_LENGTH])
+            if ring.coef[s, INV_SINE2] > 0:
+                c = ring.coef[s, COSINE]
+                assert ring.coef[s, INV_SINE2] == 1.0 / (1.0 - c * c)
+                ring_sectors[(i, neighbours[k - 1], neighbours[k])] = c
+            else:
+                assert ring.coef[s, COSINE] == 0.0
+    assert ring_slots == slots
+    assert ring_sectors == sectors
+    np.testing.assert_array_equal(ring.volume, dual.volume[order])
+
+
+def test_compiled_disk_run_is_the_numpy_run():
+    """The unit disk with the central ball (h = 0.05) run to similarity with the compiled step and with
+    the numpy twin — the mesh step's reference arithmetic, node by node in the mesh's order, which the
+    compiled step before the ring layout matched bit for bit: the same number of steps, the same stopping
+    time to 1e-12 relative, U and V to 1e-12 of their maxima (measured: 1543 steps both, t = 16.87 to
+    1e-15 relative, u to 1e-15 and v to 5e-14 of their maxima). The compiled step sums in another order,
+    so bit identity is not expected."""
+    case = sh.Case(silo=DISK, source=CENTRAL_BALL, h=0.05, material=sh.Material())
+    runs = [relax(MeshStepper(case, case.evolution.replace(backend=backend))) for backend in ("numba", "numpy")]
+    compiled, reference = runs
+    assert compiled["converged"] and reference["converged"]
+    assert compiled["steps"] == reference["steps"]
+    assert compiled["t"] == pytest.approx(reference["t"], rel=1e-12)
+    for layer in ("u", "v"):
+        scale = np.abs(reference[layer]).max()
+        assert np.abs(compiled[layer] - reference[layer]).max() <= 1e-12 * scale
 
 
 def test_statistics_are_the_cartesian_kernels():
@@ -155,7 +212,7 @@ def _cartesian_and_mesh_steps(grid, dual, u, v, f, dt, volume):
     scheme.step_numpy(
         u.reshape(shape), v.reshape(shape), f.reshape(shape), mask, inv_ext[0], inv_ext[1], params, cu, cv, cstats
     )
-    arrays = DualArrays.from_dual(dual)._replace(volume=volume, inv_volume=1.0 / volume)
+    arrays = DualArrays.from_dual(dual, volume=volume)
     mu, mv, mstats = np.empty_like(u), np.empty_like(v), np.empty(mesh_kernels.N_STATS)
     mesh_kernels.step_numpy(u, v, f, arrays, 0.9, 1.3, 0.7, dt, mu, mv, mstats)
     return (cu.ravel(), cv.ravel(), cstats[-1]), (mu, mv, mstats)

@@ -47,6 +47,15 @@ cached on disk), and :data:`step` runs it on a given thread count. All take arra
 scalars only (the mesh's arrays bundled in a :class:`DualArrays`) and write into
 ``u_out``, ``v_out`` and ``stats``.
 
+The compiled step reads the mesh in its own layout (:mod:`siloheap.evolution.mesh.layout`):
+u, v and f gathered into a reverse Cuthill–McKee order, each node's slots a
+counter-clockwise ring whose slots carry the sector ending there with 1/(1 − c²)
+precomputed — one gather of u and v per slot, no partner index, no division in the
+rings' loop — and u⁺, v⁺ written back at the mesh's own indices. It sums the rings
+of :data:`BLOCK` nodes, then runs their updates, with the grid's floating-point
+freedoms (:data:`FASTMATH`): its sums are the numpy twin's in another order, so the
+two agree to round-off (measured ≤ 3e-16 relative), not bit for bit.
+
 References
 ----------
 Finzi Vita, MASCOT 2015, §4; docs/mesh-evolution.md.
@@ -74,6 +83,7 @@ from ..stats import (
     V_MIN,
     StepStats,
 )
+from .layout import rings
 
 __all__ = [
     "DualArrays",
@@ -86,17 +96,27 @@ __all__ = [
     "step",
     "stability_rate",
     "CHUNKS",
+    "BLOCK",
 ]
 
 #: Node chunks of the parallel kernel, shared out among the threads.
 CHUNKS = 64
+#: Nodes whose rings are summed before their updates run, in a loop of their own: the
+#: rings' loop ends at an unpredictable trip count, and the updates (a square root and
+#: a division each) overlap across the block instead of waiting behind it.
+BLOCK = 256
+#: Floating-point freedoms of the compiled step, the grid's
+#: (:data:`siloheap.evolution.grid.kernels.FASTMATH`): reassociation and contraction
+#: (results differ from the numpy twin by round-off), no "no-NaN/no-inf" assumption.
+FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
 
 
 class DualArrays(NamedTuple):
     """The arrays of a :class:`~siloheap.discretisations.dual.DualMesh` that a step reads.
 
     Slots are the directed edges i → j, grouped by i; see the DualMesh's attributes
-    of the same names.
+    of the same names. The numpy twin reads these; the compiled step reads
+    the ``ring_`` fields, the same mesh in its own layout (:mod:`siloheap.evolution.mesh.layout`).
     """
 
     slot_ptr: np.ndarray  #: (n + 1,) int64
@@ -107,10 +127,27 @@ class DualArrays(NamedTuple):
     slot_partner: np.ndarray  #: (S,) int32, the sector's other slot, or −1
     volume: np.ndarray  #: (n,) |C_i|
     inv_volume: np.ndarray  #: (n,) 1/|C_i|
+    # The compiled step's layout (:class:`~siloheap.evolution.mesh.layout.Rings`, flat:
+    # numba's parallel loops take no nested tuples).
+    ring_order: np.ndarray  #: (n,) int64, the mesh node at each position
+    ring_ptr: np.ndarray  #: (n + 1,) int64
+    ring_node: np.ndarray  #: (S,) int32, the neighbour's position
+    ring_coef: np.ndarray  #: (S, 4) T, 1/|x_j − x_i|, c and 1/(1 − c²) of the sector ending at the slot
+    ring_volume: np.ndarray  #: (n,) |C| by position
+    ring_inv_volume: np.ndarray  #: (n,) 1/|C| by position
+    ring_scratch: np.ndarray  #: (3, n) u, v, f gathered into the order (written by every step)
 
     @classmethod
-    def from_dual(cls, dual):
-        return cls(*(getattr(dual, name) for name in cls._fields))
+    def from_dual(cls, dual, volume=None, order=None):
+        """The arrays of ``dual``; ``volume`` (n,) replaces its control volumes (tests: the grid's),
+        ``order`` (n,) the compiled step's node order (the benchmark's; reverse Cuthill–McKee by default)."""
+        fields = {name: getattr(dual, name) for name in cls._fields if not name.startswith("ring_")}
+        layout = rings(dual, order)
+        if volume is not None:
+            volume = np.asarray(volume, dtype=float)
+            fields.update(volume=volume, inv_volume=1.0 / volume)
+            layout = layout._replace(volume=volume[layout.order], inv_volume=1.0 / volume[layout.order])
+        return cls(**fields, **{"ring_" + name: value for name, value in layout._asdict().items()})
 
 
 def stability_rate(outflow_max, v_max, inv_altitude, laplacian_rate, alpha, beta, gamma):
@@ -229,45 +266,84 @@ def numba_step(n_nodes):
 _semi_implicit = numba.njit(inline="always", error_model="numpy")(update.semi_implicit)
 
 
-@numba.njit(inline="always", error_model="numpy")
-def _node(i, u, v, ptr, node, trans, inv_len, cosine, partner):
-    """Σ_j T_ij v_up (u_j − u_i), Σ_out T_ij (u_i − u_j) and |Du|² at node i.
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _slot(s, ui, vi, u, v, node, coef):
+    """Slot s of a ring at a node (u_i = ui, v_i = vi): T v_up (u_j − u_i), T max(u_i − u_j, 0), the downhill slope.
 
-    Branch-free over the slots: every value is computed and each choice is a
-    product with a 0/1 weight, which selects exactly (the signs of u_j − u_i follow
-    no pattern a branch predictor could learn; measured 1.5× faster than
-    conditional expressions, which numba compiles to branches). A slot that starts
-    no sector reads its own neighbour twice and is weighted 0.
+    Branch-free: each choice is a product with a 0/1 weight, which selects exactly
+    (the signs of u_j − u_i follow no pattern a branch predictor could learn;
+    measured 1.5× faster than conditional expressions, which numba compiles to branches).
     """
-    ui = u[i]
-    vi = v[i]
-    transport = 0.0
-    outflow = 0.0
+    j = node[s]
+    d_u = u[j] - ui
+    t = coef[s, 0]
+    up = 1.0 if d_u > 0 else 0.0
+    return t * (up * v[j] + (1.0 - up) * vi) * d_u, t * (1.0 - up) * -d_u, -d_u * coef[s, 1]
+
+
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _sector(dj, dk, s, coef):
+    """g² of the sector that ends at slot s (downhill slopes dj before, dk at s); 0 where none ends.
+
+    1/(1 − c²) is the layout's (no division); it is 0 where no sector ends, and the
+    sector's weight is then 0.
+    """
+    c = coef[s, 2]
+    r = coef[s, 3]
+    interior = (dj * dj - 2.0 * c * dj * dk + dk * dk) * r
+    g = larger(larger(dj, dk), 0.0)
+    inside = 1.0 if smaller(dj - c * dk, dk - c * dj) >= 0 else 0.0
+    has = 1.0 if r > 0 else 0.0
+    return has * (inside * interior + (1.0 - inside) * (g * g))
+
+
+@numba.njit(inline="always", fastmath=FASTMATH, error_model="numpy")
+def _node(m, u, v, ptr, node, coef):
+    """Σ_j T_ij v_up (u_j − u_i), Σ_out T_ij (u_i − u_j) and |Du|² at position m of the layout.
+
+    The ring's first slot is taken first; each later slot closes the sector from its
+    predecessor, whose downhill slope is carried, and the first slot's sector (from
+    the last) comes at the end.
+    """
+    ui = u[m]
+    vi = v[m]
+    first = ptr[m]
+    transport, outflow, d_first = _slot(first, ui, vi, u, v, node, coef)
+    d_prev = d_first
     slope2 = 0.0
-    for s in range(ptr[i], ptr[i + 1]):
-        j = node[s]
-        d_u = u[j] - ui
-        t = trans[s]
-        up = 1.0 if d_u > 0 else 0.0
-        transport += t * (up * v[j] + (1.0 - up) * vi) * d_u
-        outflow += t * (1.0 - up) * -d_u
-        p = partner[s]
-        has = 1.0 if p >= 0 else 0.0
-        q = p if p >= 0 else s
-        dj = -d_u * inv_len[s]
-        dk = (ui - u[node[q]]) * inv_len[q]
-        c = cosine[s]
-        interior = (dj * dj - 2.0 * c * dj * dk + dk * dk) / (1.0 - c * c)
-        g = larger(larger(dj, dk), 0.0)
-        inside = 1.0 if smaller(dj - c * dk, dk - c * dj) >= 0 else 0.0
-        slope2 = larger(slope2, has * (inside * interior + (1.0 - inside) * (g * g)))
+    for s in range(first + 1, ptr[m + 1]):
+        flux, out, d = _slot(s, ui, vi, u, v, node, coef)
+        transport += flux
+        outflow += out
+        slope2 = larger(slope2, _sector(d_prev, d, s, coef))
+        d_prev = d
+    slope2 = larger(slope2, _sector(d_prev, d_first, first, coef))
     return transport, outflow, slope2
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _nodes(start, stop, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, out):
-    """Update nodes start..stop − 1 and write their statistics to out (N_STATS,)."""
-    ptr, node, trans, inv_len, cosine, partner, volume, inv_volume = arrays
+def _gather(start, stop, u, v, f, arrays):
+    """u, v, f at positions start..stop − 1 of the layout into its scratch rows."""
+    order, scratch = arrays.ring_order, arrays.ring_scratch
+    for m in range(start, stop):
+        i = order[m]
+        scratch[0, m] = u[i]
+        scratch[1, m] = v[i]
+        scratch[2, m] = f[i]
+
+
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _nodes(start, stop, arrays, alpha, beta, gamma, dt, u_out, v_out, out):
+    """Update positions start..stop − 1 (after :func:`_gather`) and write their statistics to out (N_STATS,).
+
+    By blocks of :data:`BLOCK` positions: the rings' sums first, then the updates.
+    """
+    order, ptr, node, coef = arrays.ring_order, arrays.ring_ptr, arrays.ring_node, arrays.ring_coef
+    volume, inv_volume, scratch = arrays.ring_volume, arrays.ring_inv_volume, arrays.ring_scratch
+    u, v, f = scratch[0], scratch[1], scratch[2]
+    transports = np.empty(BLOCK)
+    outflows = np.empty(BLOCK)
+    slopes2 = np.empty(BLOCK)
     rate_max = 0.0
     du_min = np.inf
     du_max = -np.inf
@@ -276,22 +352,27 @@ def _nodes(start, stop, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, o
     v_min = np.inf
     v_max = -np.inf
     check = 0.0
-    for i in range(start, stop):
-        transport, outflow, slope2 = _node(i, u, v, ptr, node, trans, inv_len, cosine, partner)
-        exchange = gamma * (alpha - np.sqrt(slope2))
-        iv = inv_volume[i]
-        v_new, du = _semi_implicit(v[i], beta * transport * iv + f[i], dt, dt * exchange)
-        u_new = u[i] + du
-        u_out[i] = u_new
-        v_out[i] = v_new
-        rate_max = larger(rate_max, beta * outflow * iv + larger(-exchange, 0.0))
-        du_min = smaller(du_min, du)
-        du_max = larger(du_max, du)
-        du_sum += du
-        du_vol += du * volume[i]
-        v_min = smaller(v_min, v_new)
-        v_max = larger(v_max, v_new)
-        check += u_new + v_new
+    for block in range(start, stop, BLOCK):
+        size = min(BLOCK, stop - block)
+        for k in range(size):
+            transports[k], outflows[k], slopes2[k] = _node(block + k, u, v, ptr, node, coef)
+        for k in range(size):
+            m = block + k
+            exchange = gamma * (alpha - np.sqrt(slopes2[k]))
+            iv = inv_volume[m]
+            v_new, du = _semi_implicit(v[m], beta * transports[k] * iv + f[m], dt, dt * exchange)
+            u_new = u[m] + du
+            i = order[m]
+            u_out[i] = u_new
+            v_out[i] = v_new
+            rate_max = larger(rate_max, beta * outflows[k] * iv + larger(-exchange, 0.0))
+            du_min = smaller(du_min, du)
+            du_max = larger(du_max, du)
+            du_sum += du
+            du_vol += du * volume[m]
+            v_min = smaller(v_min, v_new)
+            v_max = larger(v_max, v_new)
+            check += u_new + v_new
     out[OUTFLOW_MAX] = rate_max
     out[DU_MIN] = du_min
     out[DU_MAX] = du_max
@@ -317,9 +398,9 @@ def _step_parallel(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats)
     chunks = min(n, CHUNKS)
     partial = np.empty((chunks, stats.size))
     for c in numba.prange(chunks):
-        _nodes(
-            c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c]
-        )
+        _gather(c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays)
+    for c in numba.prange(chunks):
+        _nodes(c * n // chunks, (c + 1) * n // chunks, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c])
     _reduce(partial, stats)
 
 
@@ -329,10 +410,9 @@ def _step_serial(u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, stats):
     n = u.size
     chunks = min(n, CHUNKS)
     partial = np.empty((chunks, stats.size))
+    _gather(0, n, u, v, f, arrays)
     for c in range(chunks):
-        _nodes(
-            c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c]
-        )
+        _nodes(c * n // chunks, (c + 1) * n // chunks, arrays, alpha, beta, gamma, dt, u_out, v_out, partial[c])
     _reduce(partial, stats)
 
 
