@@ -4,16 +4,19 @@
 
 The points are true finite-element similarity solutions of the unit square with a central
 inlet, one α each (about 10⁴ nodes at h = 0.01: a second or more per point on one core).
-The sweep runs twice into fresh stores: serially (``scheduler="serial"``), then on a
+The sweep runs three times into fresh stores: serially (``scheduler="serial"``), then on a
 LocalCluster of one-thread worker processes (as many as the cores allowed, or --workers);
-the cluster's start is timed apart and included in the ratio. The stores must be
-identical. Prints the seconds per point, both wall times and the ratio LocalCluster /
+the cluster's start is timed apart and included in the ratio; then once more on a
+LocalCluster that the sweep starts itself, as ``siloheap sweep`` does (the cluster starting
+while the client makes the store). The stores must be identical. Prints the seconds per
+point, the wall times and the ratios LocalCluster /
 serial (the target on 2 cores: ≤ 0.6), and the warm-up W of a fresh process (its first
 point less its second: the imports and the first solve's setup, paid once by the serial run
 and once by every worker side by side), with the ratio it allows, (W + Nt/p)/(W + Nt) for
 N points of t seconds on p workers (docs/sweeps.md). Run it on a quiet machine: the ratio
 is the machine's, not the package's, when other processes hold the cores. Expected run
-time: about 1.6 × points × the time of one point, and three points more for W.
+time: about 2 × points × the time of one point, two clusters' starts, and three points
+more for W.
 """
 
 import argparse
@@ -97,17 +100,22 @@ def main(argv=None):
             on_cluster = time.perf_counter() - clock
         finally:
             cluster.close()
-        same = xr.open_zarr(work / "serial.zarr").load().identical(xr.open_zarr(work / "local.zarr").load())
+        clock = time.perf_counter()
+        run_sweep(sweep, work / "whole.zarr", scheduler="local", workers=workers)
+        whole = time.perf_counter() - clock
+        reference = xr.open_zarr(work / "serial.zarr").load()
+        same = all(reference.identical(xr.open_zarr(work / name).load()) for name in ("local.zarr", "whole.zarr"))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     first, second = warm_up(sweep)
     per_point = serial / args.points
     print(f"{args.points} points, h = {args.h:g}, {summary.workers} worker processes of one thread")
-    print(f"  serial                  {serial:8.2f} s   ({per_point:.2f} s per point, its fixed costs included)")
-    print(f"  LocalCluster start      {started:8.2f} s")
-    print(f"  LocalCluster sweep      {on_cluster:8.2f} s")
+    print(f"  serial                      {serial:8.2f} s   ({per_point:.2f} s per point, its fixed costs included)")
+    print(f"  LocalCluster start          {started:8.2f} s")
+    print(f"  LocalCluster sweep          {on_cluster:8.2f} s")
+    print(f"  LocalCluster of the sweep   {whole:8.2f} s   (started by it, as by `siloheap sweep`)")
     print(f"  ratio LocalCluster / serial: {(started + on_cluster) / serial:.3f} "
-          f"(without the start: {on_cluster / serial:.3f})")  # fmt: skip
+          f"(without the start: {on_cluster / serial:.3f}; started by the sweep: {whole / serial:.3f})")  # fmt: skip
     print(f"  stores identical: {same}")
     w, p, n, t = max(first - second, 0.0), summary.workers, args.points, second
     bound = (w + n * t / p) / (w + n * t)

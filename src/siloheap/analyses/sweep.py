@@ -24,9 +24,11 @@ Where the points run (:func:`run_sweep`):
 * ``scheduler="host:port"`` (or ``tcp://…``): an existing Dask cluster, e.g. started
   with ``dask scheduler`` and ``dask worker ADDRESS --nthreads 1``.
 
-On a cluster the client keeps as many points in flight as there are threads, submitting
-one as another finishes: no point waits in a worker's queue behind another while a worker
-stands idle at the end of the sweep (docs/sweeps.md, where a cluster's time goes).
+A LocalCluster for a new store starts while this process imports xarray and zarr and
+makes the store. On a cluster the client keeps as many points in flight as there are
+threads, submitting one as another finishes: no point waits in a worker's queue behind
+another while a worker stands idle at the end of the sweep (docs/sweeps.md, where a
+cluster's time goes).
 
 A point's status is the command line's exit status of the same outcome
 (:mod:`siloheap.errors`, their one home), and −1 (``EXIT_PENDING``) until it has run.
@@ -306,11 +308,15 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
         scheduler = None
     elif workers is not None:
         raise CaseError("--workers", "sizes a LocalCluster: only with --scheduler local")
-    group = open_store(sweep, store)
-    todo = pending_points(sweep, group)
-    bar = _progress_bar(sweep.size, sweep.size - len(todo), progress)
-    payloads = [(index, sweep.case_at(index), sweep.analysis, sweep.options, sweep.outputs) for index in todo]
+    # A new store's every point is to run: its LocalCluster starts (worker processes spawned,
+    # importing Dask) while this process imports xarray and zarr and makes the store.
+    starting = _start_cluster(workers) if scheduler is None and not Path(store).exists() else None
+    bar = None
     try:
+        group = open_store(sweep, store)
+        todo = pending_points(sweep, group)
+        bar = _progress_bar(sweep.size, sweep.size - len(todo), progress)
+        payloads = [(index, sweep.case_at(index), sweep.analysis, sweep.options, sweep.outputs) for index in todo]
         if scheduler == "serial":
             used, n = "serial", 1
             writer = _Store(group, sweep)
@@ -318,9 +324,13 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
                 writer.write(run_point(*payload))
                 bar.update(1)
         else:
-            used, n = _run_dask(_Store(group, sweep), payloads, scheduler, workers, bar)
+            cluster, starting = (starting.result() if starting is not None else None), None
+            used, n = _run_dask(_Store(group, sweep), payloads, scheduler, workers, bar, cluster)
     finally:
-        bar.close()
+        if starting is not None:  # interrupted, or the store refused, before the cluster was taken
+            _close_started(starting)
+        if bar is not None:
+            bar.close()
         _consolidate(store)
     status = np.asarray(group["status"][...])
     return SweepSummary(
@@ -334,7 +344,25 @@ def run_sweep(sweep, store, scheduler=None, workers=None, progress=None):
     )
 
 
-def _run_dask(writer, payloads, scheduler, workers, bar):
+def _start_cluster(workers):
+    """A LocalCluster starting in a thread of its own: a future of it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="siloheap-cluster")
+    future = pool.submit(local_cluster, workers)
+    pool.shutdown(wait=False)  # the start goes on; the thread ends with it
+    return future
+
+
+def _close_started(starting):
+    """Close a cluster started for a sweep that did not take it (waiting for its start to end)."""
+    try:
+        starting.result().close()
+    except Exception:  # it failed to start: nothing to close
+        pass
+
+
+def _run_dask(writer, payloads, scheduler, workers, bar, cluster=None):
     """The points on a Dask cluster, as many in flight as the cluster has threads.
 
     A point is submitted when a thread is free for it (before the finished one is written),
@@ -344,10 +372,13 @@ def _run_dask(writer, payloads, scheduler, workers, bar):
     """
     from distributed import Client, as_completed
 
-    cluster = None
     if scheduler is None:
-        cluster = local_cluster(workers)
-        client = Client(cluster)
+        cluster = local_cluster(workers) if cluster is None else cluster
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
         used = "LocalCluster"
     else:
         try:
