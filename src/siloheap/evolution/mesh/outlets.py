@@ -29,7 +29,9 @@ from functools import partial
 
 import numpy as np
 
+from ...errors import CaseError
 from ...problem.openings import Boundary
+from ...problem.options import SECOND
 from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, V_MAX, V_MIN
 from .stepper import MeshStepper
 
@@ -137,6 +139,8 @@ class OpenMeshStepper(MeshStepper):
         from ...discretisations.mesh import mesh_silo
         from .kernels import step_numpy
 
+        if (case.evolution if options is None else options).scheme == SECOND:
+            raise CaseError("evolution.scheme", "the second-order mesh step has no open edges: use the first-order one")
         super().__init__(case.replace(boundary=Boundary()), options)
         self.silo = case.silo
         self.mesh = mesh_silo(case.silo, case.h)

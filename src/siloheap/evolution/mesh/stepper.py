@@ -31,6 +31,7 @@ import numpy as np
 
 from ...discretisations.dual import DualMesh
 from ...errors import CaseError
+from ...problem.options import SECOND
 from ..stats import N_STATS, StepStats
 from ..stepper import Stepper
 
@@ -181,11 +182,11 @@ class MeshStepper(Stepper):
         options = case.evolution if options is None else options
         if case.dim != 2:
             raise CaseError("evolution.discretisation", "the triangulation is for 2D silos: use grid in 1D")
-        if (options.scheme, options.slope) != ("conservative", "godunov"):
+        if (options.scheme, options.slope) not in (("conservative", "godunov"), (SECOND, "godunov")):
             raise CaseError(
                 "evolution.discretisation",
-                "the mesh evolution has the conservative upwind scheme and its own upwind slope: "
-                "use discretisation = \"grid\" for the paper's variants",
+                "the mesh evolution has the conservative upwind scheme (or the second-order one) and its own "
+                "upwind slope: use discretisation = \"grid\" for the paper's variants",
             )
         self._kernels = kernels
         self.silo, self.h, self.source, self.material = case.silo, case.h, case.source, case.material
@@ -197,7 +198,12 @@ class MeshStepper(Stepper):
             raise CaseError("source", "no mass falls on the mesh")
         self.arrays = kernels.DualArrays.from_dual(self.dual)
         n = self.dual.n_nodes
-        self.kernel = kernels.numba_step(n) if self._compiled(options, n, n) else kernels.step_numpy
+        if options.scheme == SECOND:
+            from .second import second_step
+
+            self.kernel = second_step(self.dual)  # numpy only, whatever the backend
+        else:
+            self.kernel = kernels.numba_step(n) if self._compiled(options, n, n) else kernels.step_numpy
         self.shape = (n,)
         self.points = self.dual.points
         self.volume = self.dual.volume
