@@ -553,3 +553,34 @@ def test_import_siloheap_loads_no_dask_xarray_or_zarr():
     code = "import sys, siloheap; print(sorted(m for m in ('dask', 'distributed', 'xarray', 'zarr') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_a_store_that_cannot_be_made_leaves_no_cluster_behind(tmp_path):
+    """A LocalCluster starts beside the store's making; when the store cannot be made the error is
+    the store's and the cluster's worker processes are gone when run_sweep returns.
+
+    Slow: a LocalCluster's start, 8–20 s on a shared 2-core machine.
+    """
+    import psutil
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    sweep = sweep_from_dict({"case": _base(), "analysis": "similarity", "options": {"method": "exact"},
+                             "outputs": ["c"], "axes": {"material.alpha": [1.0, 2.0]}})  # fmt: skip
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    with pytest.raises(OSError):
+        run_sweep(sweep, blocker / "store.zarr", scheduler="local", workers=2)
+    def workers():
+        """Processes started here by multiprocessing's spawn (not its resource tracker, which stays)."""
+        found = []
+        for p in psutil.Process().children(recursive=True):
+            try:
+                if p.pid not in before and "spawn_main" in " ".join(p.cmdline()):
+                    found.append(p)
+            except psutil.NoSuchProcess:
+                pass
+        return found
+
+    _, alive = psutil.wait_procs(workers(), timeout=10)
+    assert alive == []
