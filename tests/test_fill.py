@@ -184,11 +184,20 @@ def test_the_capacity_never_exceeds_one(case, headroom, roof):
     of what is stored, and the time to full S/F. (H is set above the heap's free surface, so that
     the silo can fill with a standing layer u ≥ 0: max(U + V) − min U plus a headroom in units of L.)"""
     from siloheap.analyses.fill import fill_with_heap
+    from siloheap.solutions.exact import similarity_1d, similarity_radial
 
     length = float(np.max(np.subtract(*case.silo.bounds()[::-1])))
-    exact = sh.similarity(case, "exact")
-    finite = np.isfinite(exact.V)
-    relief = float(np.max(exact.U + np.where(finite, exact.V, 0)) - np.min(exact.U))
+    term = next(iter(case.source))
+    kinks = term.breakpoints() if case.dim == 1 else [getattr(term, "radius", 0.0)]
+    extent = length if case.dim == 1 else case.silo.radius  # the interval, or the disk's radius
+    x = np.union1d(np.linspace(0.0, extent, 4001), [case.h, *kinks])
+    if case.dim == 1:
+        U, V, _ = similarity_1d(case.source, length, case.material, x)
+        surface = U + V
+    else:  # the free surface, U alone within h of a point inlet (docs/units.md §3)
+        U, V, _ = similarity_radial(case.source, extent, np.zeros(2), case.material, x)
+        surface = np.where((x < case.h) & (term.kind == "point"), U, U + V)
+    relief = float(surface.max() - U.min())
     result, heap = fill_with_heap(case, relief + headroom * length, roof_angle=roof)
     assert 0.0 < result.effective_capacity <= 1.0
     assert result.air_volume >= -1e-12 * result.geometric_volume
