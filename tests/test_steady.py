@@ -108,6 +108,21 @@ def test_steady_refuses_a_closed_silo_and_exact_without_a_uniform_rain():
         steady(c, "exact")
 
 
+def test_the_exact_outflow_per_part_is_the_rain_on_its_basin():
+    """The rain on an interval (0, 2) open at both ends leaves half through each end (the ridge
+    x = 1 is shared, not given to one side); on a 2 × 1 table open all round through the pyramid's
+    basins: triangles of area 1/4 on the short sides, trapezoids of 3/4 on the long ones, to the
+    basin lattice's first order (spacing h/4 = 0.025: |error| ≤ 0.025 · 0.5 of the diagonals' length)."""
+    summary, _ = steady(case({"shape": "interval", "length": 2.0}, ["all"]), "exact")
+    assert summary.outflow_parts["left"] == pytest.approx(1.0, rel=1e-12)
+    assert summary.outflow_parts["right"] == pytest.approx(1.0, rel=1e-12)
+    summary, _ = steady(case({"shape": "rectangle", "size": [2.0, 1.0]}, ["all"]), "exact")
+    basins = {"left": 0.25, "right": 0.25, "bottom": 0.75, "top": 0.75}
+    for label, area in basins.items():
+        assert abs(summary.outflow_parts[label] - area) <= 0.025 * 0.5 * 2**0.5
+    assert sum(summary.outflow_parts.values()) == pytest.approx(2.0, rel=1e-12)
+
+
 # -- the stop rule ----------------------------------------------------------------------
 
 

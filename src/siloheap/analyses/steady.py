@@ -29,6 +29,8 @@ from ..results import EvolutionResult
 __all__ = ["steady", "exact_applies", "steady_orders", "errors_against_exact", "STEADY_METHODS"]
 
 STEADY_METHODS = ("exact", "evolve")
+#: Distances to two open parts this close, relative to the basin lattice's spacing, are a tie.
+TIE = 1e-9
 
 
 def exact_applies(case):
@@ -39,20 +41,21 @@ def exact_applies(case):
 def _basin_fractions(case, state):
     """The share of the rain that leaves through each open part: the areas of their basins.
 
-    A closed form's basins are those of the nearest open part (the rays are straight);
-    on the fast-marching lattice each node drains to the part of least geodesic distance.
+    A closed form's basins are those of the nearest open part (the rays are straight), on a
+    lattice finer than the case's h; a lattice node as near to two parts as to one (on the
+    ridge between them, to :data:`TIE` of the lattice's spacing) drains to them in equal shares,
+    so that a symmetric table splits its outflow exactly.
     """
-    from ..problem.boundary import nearest_part
     from ..discretisations.grid import Grid
 
     parts = case.silo.boundary_parts()
     opens = [k for k, p in enumerate(parts) if p.open]
-    grid = Grid(case.silo, case.h / 4 if case.dim == 2 else case.h / 64)
     if len(opens) == 1:
         return {parts[opens[0]].label: 1.0}
-    index, _ = nearest_part([parts[k] for k in opens], grid.points)
-    vol = grid.to_nodes(grid.volume)
-    area = np.bincount(index, vol, minlength=len(opens))
+    grid = Grid(case.silo, case.h / 4 if case.dim == 2 else case.h / 64)
+    distance = np.column_stack([parts[k].distance(grid.points) for k in opens])
+    nearest = distance <= distance.min(axis=1, keepdims=True) + TIE * grid.h
+    area = grid.to_nodes(grid.volume) @ (nearest / nearest.sum(axis=1, keepdims=True))
     return {parts[k].label: float(a / area.sum()) for k, a in zip(opens, area)}
 
 
