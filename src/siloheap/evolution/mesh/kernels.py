@@ -54,7 +54,8 @@ precomputed — one gather of u and v per slot, no partner index, no division in
 rings' loop — and u⁺, v⁺ written back at the mesh's own indices. It sums the rings
 of :data:`BLOCK` nodes, then runs their updates, with the grid's floating-point
 freedoms (:data:`FASTMATH`): its sums are the numpy twin's in another order, so the
-two agree to round-off (measured ≤ 3e-16 relative), not bit for bit.
+two agree to round-off (measured ≤ 6e-17 in u and v, ≤ 5e-16 relative in the
+statistics), not bit for bit.
 
 References
 ----------
@@ -116,7 +117,8 @@ class DualArrays(NamedTuple):
 
     Slots are the directed edges i → j, grouped by i; see the DualMesh's attributes
     of the same names. The numpy twin reads these; the compiled step reads
-    the ``ring_`` fields, the same mesh in its own layout (:mod:`siloheap.evolution.mesh.layout`).
+    the ``ring_`` fields, the same mesh in its own layout (:mod:`siloheap.evolution.mesh.layout`),
+    and writes ``ring_scratch``: one set of arrays serves one step at a time.
     """
 
     slot_ptr: np.ndarray  #: (n + 1,) int64
