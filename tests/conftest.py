@@ -3,6 +3,11 @@
 The suite runs many small sparse solves, where a multithreaded BLAS only adds
 synchronisation on a 2-core machine (measured: ARPACK windows up to 8× slower with two
 OpenBLAS threads while other processes ran): it runs them on one BLAS thread.
+
+Property-based tests (hypothesis) draw the same examples on every run (the profile ``ci``,
+derandomised, no example database): a run of the suite is reproducible, and a property
+that fails on a rare input fails every time, not one CI run in ten. ``HYPOTHESIS_PROFILE=explore``
+draws new examples (and keeps failing ones in ``.hypothesis/``) for looking for such inputs.
 """
 
 import os
@@ -12,6 +17,11 @@ import textwrap
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import pytest
+from hypothesis import settings
+
+settings.register_profile("ci", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 #: Where the operating system's Chromium may be (the browser tests drive it; .ci/run installs it).
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
