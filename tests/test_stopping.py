@@ -145,3 +145,26 @@ def test_the_watch_takes_a_step_spanning_many_windows_at_once():
     assert time.perf_counter() - clock < 1.0
     assert watch.closed == 10**12 and len(watch.maxima) == watch.windows + 1
     assert all(m == -np.inf for _, m in watch.maxima)
+
+
+def test_the_watch_keeps_the_sample_it_takes_when_its_window_is_below_the_time_rounding():
+    """A window of 1e-20 at t = 1 (below t's rounding, 2.2e-16): the sample just taken stays.
+
+    The start of the windows kept, start + (k − windows)·window with k = ⌊(t − start)/window⌋,
+    rounds past t there; the watch popped every sample and then read an empty deque (exit 70
+    on an interval of length 1e-90, found by the hypothesis layer). Samples are kept from
+    min(that start, t): the current one always, verdicts unchanged elsewhere.
+    """
+    from collections import deque
+
+    from siloheap.evolution.trackers import OscillationWatch
+
+    watch = OscillationWatch()
+    watch.window, watch.start, watch.maxima, watch.closed = 1e-20, None, [], 0
+    watch.current, watch.samples, watch.tau = -np.inf, deque(), 1e-21
+    for t in (0.0, 1.0, 1.0 + 2.0**-52, 2.0):
+        # No verdict: the windows the long steps spanned hold no sample (maxima −∞), and −∞ ≥ −∞
+        # is no oscillation (it ended such runs "unstable" after two steps).
+        assert watch._sample(t, 0.5) is None
+        assert watch.samples[-1] == (t, 0.5)
+    assert watch.closed == int(2.0 // 1e-20) and len(watch.maxima) == watch.windows + 1

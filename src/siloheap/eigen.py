@@ -42,6 +42,7 @@ __all__ = [
     "NCV_FACTOR",
     "NCV_MIN",
     "ARPACK_TOL",
+    "ARPACK_MAXITER",
     "SAME_RTOL",
     "DENSE_SIZE",
     "rightmost_eigenvalues",
@@ -67,12 +68,19 @@ MAX_SHIFTS = 40
 NCV_FACTOR = 3
 NCV_MIN = 40
 ARPACK_TOL = 1e-10
+#: ARPACK's restarts per window at most (measured: 3–9 restarts, 70–284 solves, per window
+#: on the masked disk at h = 0.025 and the square at h = 0.02; a disk of radius 254 at
+#: h = 11.6, β = 254, took 14 392 solves and 48 s in one window without converging, and its
+#: default cap, 10 N restarts, let one run for minutes). The pairs that converged are kept.
+ARPACK_MAXITER = 300
 #: Eigenvalues closer than this (relative to 1 + |λ|) are the same one.
 SAME_RTOL = 1e-6
 #: Systems this small are solved densely (all eigenvalues, LAPACK), as are those whose
 #: window ARPACK cannot take (it needs k + 1 < ncv ≤ N: a 1D grid of 9 nodes, N = 18,
-#: cannot give a window of 16).
-DENSE_SIZE = 16
+#: cannot give a window of 16). Up to 200 unknowns LAPACK takes 0.02 s (1.2 s on a busy
+#: machine), and ARPACK's windows on so few could fail to converge in ARPACK_MAXITER
+#: restarts (a polygon's grid of 51 nodes, N = 102: no pair in the first window).
+DENSE_SIZE = 200
 
 
 class _Window:
@@ -95,6 +103,7 @@ class _Window:
         self.we = float(self.w @ self.e) if null is not None else None
         self.dtype = dtype
         self.solves = 0
+        self.unconverged = False
         self.N = N
 
     def project(self, x):
@@ -111,7 +120,14 @@ class _Window:
         k = min(k, self.N - 2)
         ncv = min(self.N - 1, max(NCV_MIN, NCV_FACTOR * k))
         start = time.perf_counter()
-        mu, vec = spla.eigs(A, k=k, which="LM", v0=self.project(v0.astype(self.dtype)), ncv=ncv, tol=ARPACK_TOL)
+        try:
+            mu, vec = spla.eigs(
+                A, k=k, which="LM", v0=self.project(v0.astype(self.dtype)), ncv=ncv, tol=ARPACK_TOL,
+                maxiter=ARPACK_MAXITER,
+            )  # fmt: skip
+        except spla.ArpackNoConvergence as exc:  # the pairs that did converge are kept
+            mu, vec = exc.eigenvalues, exc.eigenvectors
+            self.unconverged = True
         self.t_arnoldi = time.perf_counter() - start
         keep = np.abs(mu) > 0
         return self.shift + 1.0 / mu[keep], vec[:, keep]
@@ -178,7 +194,8 @@ def rightmost_eigenvalues(
     vec : ndarray of complex, shape (N, modes)
     info : dict
         Shifts, window radii, solves, seconds spent factorising and in ARPACK,
-        and the largest relative residual ‖Jx − λx‖/(‖J‖₁‖x‖).
+        the windows ARPACK did not converge in ARPACK_MAXITER restarts (their converged
+        pairs kept), and the largest relative residual ‖Jx − λx‖/(‖J‖₁‖x‖).
     """
     from .errors import CaseError
 
@@ -192,9 +209,9 @@ def rightmost_eigenvalues(
     rng = np.random.default_rng(seed)
     v0 = rng.standard_normal(J.shape[0])
     found_l, found_v = [], []
-    info = {"shifts": [], "radii": [], "solves": 0, "factorise_s": 0.0, "arnoldi_s": 0.0}
+    info = {"shifts": [], "radii": [], "solves": 0, "factorise_s": 0.0, "arnoldi_s": 0.0, "unconverged_windows": 0}
     plan = list(frequencies) if frequencies is not None else None
-    omega, empty = 0.0, 0
+    omega, empty, omega_before = 0.0, 0, 0.0
     while len(info["shifts"]) < MAX_SHIFTS:
         if plan is not None:
             if not plan:
@@ -207,6 +224,7 @@ def rightmost_eigenvalues(
         info["solves"] += win.solves
         info["factorise_s"] += win.t_factor
         info["arnoldi_s"] += win.t_arnoldi
+        info["unconverged_windows"] += int(win.unconverged)
         radius = float(np.abs(lam - s).max()) if len(lam) else 0.0
         info["radii"].append(radius)
         theta = sorted((z.real for z in found_l), reverse=True)[modes - 1] if len(found_l) >= modes else -np.inf
@@ -231,9 +249,15 @@ def rightmost_eigenvalues(
         if not np.isfinite(theta):
             theta = min(z.real for z in found_l) if found_l else shift - radius
         half = math.sqrt(max(radius**2 - (shift - theta) ** 2, 0.0))
-        in_window = any(z.real > theta and abs(z - s) <= radius for z in found_l)
+        # A window still finds eigenvalues at its height when one right of θ lies in it above the
+        # previous shift. Those below were the earlier windows' to find: counting them kept a
+        # window that covers the whole of a small spectrum "full" however high it went (the
+        # Neumann Laplacian of 20–1600 points: the windows doubled in ω up to MAX_SHIFTS or
+        # ARPACK's failure, and far windows' near-duplicates of its eigenvalues were kept).
+        in_window = any(z.real > theta and abs(z - s) <= radius and z.imag > omega_before for z in found_l)
         empty = 0 if (new_right or in_window) and omega > 0 else empty + (1 if omega > 0 else 0)
         omega_hi = max((z.imag for z in found_l if z.real >= theta), default=0.0)
+        omega_before = omega
         if half <= 0:
             break
         if omega_max is None and empty >= PATIENCE and omega >= OMEGA_FACTOR * omega_hi:
@@ -241,6 +265,11 @@ def rightmost_eigenvalues(
         omega += half
         if omega_max is not None and omega - half > omega_max:
             break
+    if len(found_l) < modes:  # a numerical failure of the case (exit 1), not an empty answer
+        raise RuntimeError(
+            f"ARPACK converged on {len(found_l)} of the {modes} eigenvalues asked "
+            f"({info['unconverged_windows']} of {len(info['shifts'])} windows unconverged)"
+        )
     order = np.argsort([-z.real for z in found_l])[:modes]
     lam = np.array([found_l[k] for k in order])
     vec = np.column_stack([found_v[k] for k in order]) if len(order) else np.zeros((J.shape[0], 0), complex)

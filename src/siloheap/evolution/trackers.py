@@ -222,10 +222,10 @@ class StabilityCheck(Tracker):
     mode has grown: from the empty silo a symmetric case stays symmetric to round-off,
     and an antisymmetric unstable mode needs a long time to grow out of 1e-16. The
     state is polished by Newton's method on the scheme's steady equations and the
-    rightmost eigenvalue of the linearised scheme near the real axis is computed
-    (:func:`siloheap.eigen.rightmost_eigenvalues`, one window on the real axis, the
-    translation mode removed); if it has σ > 0 the run ends as ``"unstable"``, not
-    ``"similarity"``. The stepper gives the linearisation
+    rightmost eigenvalue of the linearised scheme is computed
+    (:func:`siloheap.eigen.rightmost_eigenvalues`, its windows scanned up the imaginary
+    axis as ``siloheap stability`` scans them, the translation mode removed); if it has
+    σ > 0 the run ends as ``"unstable"``, not ``"similarity"``. The stepper gives the linearisation
     (:meth:`~siloheap.evolution.stepper.Stepper.linearisation`: today the Cartesian
     grid's default scheme, conservative and Godunov); runs on up to
     ``STABILITY_CHECK_MAX_NODES`` nodes are checked.
@@ -262,10 +262,13 @@ class StabilityCheck(Tracker):
         stepper = evolution.stepper
         u, v = stepper.to_nodes(state.u), stepper.to_nodes(state.v)
         U, V, _, _, _ = linear.polish(u - u.min(), v)
-        # One shift-invert window on the real axis (measured 0.1–0.6 s where the full scan
-        # of windows took 0.6–330 s); ``siloheap stability`` scans the whole axis.
+        # The windows scanned up the imaginary axis, as ``siloheap stability`` scans them: one
+        # window on the real axis holds the eigenvalues nearest its shift, and the rightmost
+        # one need not be among them (a masked disk, h = 0.025, c = 0.12: σ = −0.040 at ω = 3.76
+        # from one window, −0.0075 at ω = 5.08 from the scan; 3–6 windows, 1.3–10 s on a
+        # busy machine for 1352–3922 unknowns, where one window took 0.3–1.9 s).
         J = linear.jacobian(np.concatenate([U, V]))
-        lam, _, _ = rightmost_eigenvalues(J, 1, null=linear.null_vectors(), shift=SHIFT_REAL, frequencies=[0.0])
+        lam, _, _ = rightmost_eigenvalues(J, 1, null=linear.null_vectors(), shift=SHIFT_REAL)
         sigma, omega = float(lam[0].real), float(abs(lam[0].imag))
         self.summary = {"checked": True, "sigma": sigma, "omega": omega}
         if sigma > 0:
@@ -368,14 +371,18 @@ class OscillationWatch(Tracker):
         del self.maxima[: -(self.windows + 1)]
         self.current = max(self.current, spread)
         self.samples.append((t, spread))
-        keep = self.start + (k - self.windows) * self.window
+        # Never beyond t: where the window is below t's rounding (2.3e-93 at t = 3.9e-72, a silo
+        # of length 1e-90) the windows' start rounds past the sample just taken.
+        keep = min(self.start + (k - self.windows) * self.window, t)
         while self.samples[0][0] < keep:
             self.samples.popleft()
         # The verdict depends on the maxima only: it can change only where they do.
         if not changed or len(self.maxima) <= self.windows:
             return None
         last = [m for _, m in self.maxima[-(self.windows + 1):]]
-        if not all(b >= a for a, b in zip(last[:-1], last[1:])):
+        # A window no step sampled (one long step spanned it) has no maximum to compare: −∞ ≥ −∞
+        # is no sustained oscillation.
+        if not all(np.isfinite(last)) or not all(b >= a for a, b in zip(last[:-1], last[1:])):
             return None
         times = np.array([t for t, _ in self.maxima[-(self.windows + 1):]])
         growth = float(np.polyfit(times, np.log(np.maximum(last, 1e-300)), 1)[0])

@@ -146,6 +146,14 @@ def interpolate_state(state, grid):
     return out[0], out[1]
 
 
+class _ReferenceEvolution(Evolution):
+    """The reference run: its end state is Newton's start, and the analysis finds the eigenvalues itself
+    (the run's own stability check, a scan of eigen-solver windows, would be done twice)."""
+
+    def stop_rules(self):
+        return [rule for rule in super().stop_rules() if rule is not getattr(self, "check", None)]
+
+
 def similarity_state(
     case, h=None, c_reference=C_REFERENCE, tol=EVOLUTION_TOL, tie="mean", newton=True, start=None,
     max_nodes=EVOLUTION_MAX_NODES, order=None,
@@ -192,7 +200,10 @@ def similarity_state(
     -------
     SimilarityState
     """
+    from ..problem.validate import check_exchange_resolved
+
     t_start = time.perf_counter()
+    check_exchange_resolved(case.silo, case.material, case.h if h is None else h)
     if order is None:
         order = scheme_order(case)
     semi = (SecondOrder if order == 2 else SemiDiscrete).from_case(case, h=h, tie=tie)
@@ -224,8 +235,11 @@ def similarity_state(
     if result is None:
         t0 = time.perf_counter()
         ref_case = scaled_case(case, factor, h=semi.h)
-        options = EvolutionOptions(scheme="conservative", slope="godunov", tol=tol, discretisation="grid")
-        run = Evolution(ref_case, options).run()
+        # The case's max_steps bounds the reference run too (it ran unbounded: a generated case
+        # of 150 steps spent minutes here).
+        options = EvolutionOptions(scheme="conservative", slope="godunov", tol=tol, discretisation="grid",
+                                   max_steps=case.evolution.max_steps)  # fmt: skip
+        run = _ReferenceEvolution(ref_case, options).run()
         timings["evolution"] = time.perf_counter() - t0
         evolution_t = float(run.t)
         U, V = np.asarray(run.u, float), np.asarray(run.v, float)

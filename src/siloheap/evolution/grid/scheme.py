@@ -638,6 +638,8 @@ def newton_similarity(semi, U, V, rtol=NEWTON_RTOL, max_iter=NEWTON_MAX_ITER):
         max |R − (c, 0)| / c.
     iterations : int
     """
+    from ...discretisations.mesh import _captured_stdout  # C output off standard output, as for Triangle
+
     n = semi.n
     c = mean_intensity(semi)
     vol = semi.weights[:n]
@@ -656,7 +658,15 @@ def newton_similarity(semi, U, V, rtol=NEWTON_RTOL, max_iter=NEWTON_MAX_ITER):
     while norm > rtol * c and it < max_iter:
         it += 1
         M = sp.bmat([[semi.jacobian(x), sp.csr_matrix(b)], [sp.csr_matrix(r), None]], format="csc")
-        step = spla.spsolve(M, -np.concatenate([F, [0.0]]))
+        try:
+            # A singular system ends the iteration where it is (spsolve went on with NaN), and
+            # SuperLU's BLAS writes "On entry to DGEMV ..." on descriptor 1 while it finds out:
+            # kept off the standard output, which holds the result (--json).
+            with _captured_stdout():
+                lu = spla.splu(M)
+            step = lu.solve(-np.concatenate([F, [0.0]]))
+        except RuntimeError:  # "Factor is exactly singular"
+            break
         for _ in range(30):
             x_new, c_new = x + step[:-1], c + step[-1]
             F_new = residual(x_new, c_new)
