@@ -28,6 +28,14 @@ def _cli(*args, cwd=None):
     )  # fmt: skip
 
 
+def _main(capsys, *args):
+    """The command line in this process: its exit status and standard error."""
+    from siloheap.interfaces.cli import main
+
+    status = main([str(a) for a in args])
+    return status, capsys.readouterr().err
+
+
 def _refused(make, key):
     with pytest.raises(sh.CaseError) as info:
         make()
@@ -397,6 +405,83 @@ def test_more_modes_than_unknowns_are_refused():
     _refused(lambda: eigen.rightmost_eigenvalues(_neumann_laplacian(42), 42, null=(ones, ones)), "modes")
 
 
+@pytest.mark.parametrize("n", [20, 30, 100, 400])
+def test_the_windows_find_a_small_symmetric_spectrum_and_stop(monkeypatch, n):
+    """The Neumann Laplacian of n points by ARPACK's windows (n > DENSE_SIZE): exact, real, 3 windows.
+
+    Exact: −4 sin²(kπ/2n), k = 1..6. The windows used to count the eigenvalues found before
+    as "still finding": a window holding the whole of a small spectrum never emptied, ω doubled
+    up to MAX_SHIFTS, and the far windows' near-duplicates were kept (n = 20: six values within
+    2e-6 of −0.0246, errors 0.8) or ARPACK failed to converge there (n = 100, 400: exit 70).
+    """
+    from siloheap import eigen
+
+    monkeypatch.setattr(eigen, "DENSE_SIZE", 16)  # the windows, not LAPACK
+    ones = np.ones(n)
+    lam, _, info = eigen.rightmost_eigenvalues(_neumann_laplacian(n), 6, null=(ones, ones))
+    exact = -4 * np.sin(np.arange(1, 7) * np.pi / (2 * n)) ** 2
+    assert "dense" not in info and len(info["shifts"]) == eigen.PATIENCE + 1
+    np.testing.assert_allclose(lam.real, exact, rtol=1e-10)
+    assert np.all(lam.imag == 0)
+
+
+def _dense_sigma(evolution, run):
+    """σ of the rightmost eigenvalue of the run's polished Jacobian, from all of them (LAPACK)."""
+    from siloheap.eigen import _dense_rightmost
+
+    linear = evolution.stepper.linearisation(run.t)
+    U, V, *_ = linear.polish(run.u - run.u.min(), run.v)
+    lam, _, _ = _dense_rightmost(linear.jacobian(np.concatenate([U, V])), 1, linear.null_vectors(), None)
+    return float(lam[0].real)
+
+
+def test_the_run_check_gives_the_similarity_state_one_sigma_by_any_path():
+    """1D box, h = 0.01 (202 unknowns, ARPACK's windows): the check's σ is the state's, by three paths.
+
+    Paths: the run from the empty silo, a run from a random heap (it reaches the same state
+    later), and ``stability`` (its own reference evolution at c = 0.02, scaled). Exact: σ of
+    the rightmost of all eigenvalues of the polished Jacobian (LAPACK); Newton's polish leaves
+    the state to 1e-12, so the σ agree to 1e-9.
+    """
+    from siloheap.evolution.loop import Evolution
+    from siloheap.stability.analysis import stability
+
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 0.5)], h=0.01)
+    empty = Evolution(case)
+    first = empty.run()
+    other = Evolution(case)
+    state = other.initial_state()
+    state.u[:] = 0.05 * np.random.default_rng(1).random(state.u.shape)
+    second = other.run(state=state)
+    assert first.meta["stop"] == second.meta["stop"] == "similarity" and second.t > first.t
+    exact = _dense_sigma(empty, first)
+    assert exact < 0
+    for run in (first, second):
+        assert run.meta["stability"]["sigma"] == pytest.approx(exact, abs=1e-9)
+    assert stability(case, modes=1).sigma == pytest.approx(exact, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_the_run_check_finds_the_rightmost_mode_off_the_real_axis():
+    """The masked disk (grid), h = 0.025, c = 0.12: the check's σ is ``stability``'s, −0.00746 at ω = 5.08.
+
+    One window on the real axis (the check before) gave σ = −0.0400 at ω = 3.76: the rightmost
+    pair lies outside the 16 eigenvalues nearest its shift. The check scans the windows as
+    ``stability`` does; the two reach the state by different evolutions (the case's, and the
+    reference at c = 0.02 scaled) and agree to 1e-8. 15 s + 15 s on a busy machine.
+    """
+    from siloheap.evolution.loop import Evolution
+    from siloheap.stability.analysis import stability
+
+    case = sh.Case(silo=sh.Disk(0.5), source=[sh.Ball([0.0, 0.0], 0.1, 3.0)], h=0.025,
+                   evolution=sh.EvolutionOptions(discretisation="grid"))  # fmt: skip
+    check = Evolution(case).run().meta["stability"]
+    reference = stability(case, modes=1)
+    assert check["sigma"] == pytest.approx(reference.sigma, abs=1e-8)
+    assert check["omega"] == pytest.approx(reference.omega, abs=1e-6)
+    assert -0.02 < check["sigma"] < 0 and check["omega"] > 4
+
+
 def test_a_9_node_grid_converges_and_keeps_its_result(tmp_path, write_case):
     """1D, 9 nodes: the evolution converges and its stability check runs densely (was ARPACK's exit 70).
 
@@ -432,6 +517,91 @@ def test_a_source_far_from_unit_size_solves_as_the_scaled_unit_source(exponent):
     np.testing.assert_allclose(b.U, a.U, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(b.V / 10.0**exponent, a.V, rtol=1e-12)
     assert b.c / 10.0**exponent == pytest.approx(a.c, rel=1e-13)
+
+
+@pytest.mark.parametrize("exponent", [12, 100, 300])
+def test_a_huge_intensity_runs_its_steps_with_its_mass(exponent):
+    """Intensity 10^k on a fifth of the interval, max_steps = 150: the steps run (Δt at the pour's own scale).
+
+    The step collapse was judged against the first stable step of a unit pour (1e-12 of it), so
+    the first step at 1e100 "fell to 1e-100" and failed; the run's own scale includes the
+    intensity. Exact: poured = 0.2 · 10^k · t, and the scheme conserves it (Σ|cell|(u + v)).
+    """
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 10.0**exponent)], h=0.05,
+                   evolution=sh.EvolutionOptions(max_steps=150))  # fmt: skip
+    run = sh.evolve(case)
+    assert run.meta["stop"] == "max_steps" and run.steps == 150 and run.t > 0
+    assert run.poured == pytest.approx(0.2 * 10.0**exponent * run.t, rel=1e-12)
+    assert run.mass == pytest.approx(run.poured, rel=1e-12)
+
+
+def test_an_unbounded_run_at_a_huge_intensity_is_refused_up_front(capsys, write_case):
+    """βc/(γ²αL) = 2e7 (intensity 1e8, c = 2e7) without max_steps: check and evolve refuse it naming source.
+
+    Its steps follow the transport, its end waits for the exchange: at 2e5 (intensity 1e6) the
+    run took 152 075 steps to its verdict. With max_steps it runs; at 2e5 check takes it.
+    """
+    text = ('[silo]\nshape = "interval"\nlength = 1.0\n[grid]\nh = 0.05\n[[source]]\nkind = "box"\n'
+            'lower = [0.4]\nupper = [0.6]\nintensity = {}\n')  # fmt: skip
+    case = write_case(text.format("1e8"))
+    for command in ("check", "evolve"):
+        status, err = _main(capsys, command, case)
+        assert status == 2 and err.startswith("siloheap: error: source:") and "2e+07" in err, err
+        assert len(err.splitlines()) == 1
+    assert _main(capsys, "check", write_case(text.format("1e6")))[0] == 0
+    assert _main(capsys, "check", write_case(text.format("1e8") + "[evolution]\nmax_steps = 10\n"))[0] == 0
+
+
+def test_a_rolling_layer_below_the_slopes_round_off_is_refused_naming_beta(capsys, write_case):
+    """β = 1e-9 on an interval of 1e9 (β/(γL) = 1e-18): similarity, stability, compare and check exit 2.
+
+    The exchange α − |∇U| ≈ αβ/(γL) of the similarity state is below the slopes' rounding,
+    ε·L/h of α: Newton failed (exit 1, "Factor is exactly singular"). The group is the
+    model's own: L = 1e9 with β = 1e9 is the unit problem, and solves.
+    """
+    text = ('[silo]\nshape = "interval"\nlength = 1e9\n[material]\nbeta = {}\n[grid]\nh = 1e7\n[[source]]\n'
+            'kind = "box"\nlower = [4e8]\nupper = [6e8]\nintensity = 1.0\n')  # fmt: skip
+    case = write_case(text.format("1e-9"))
+    for command in ("check", "similarity", "stability", "compare"):
+        status, err = _main(capsys, command, case)
+        assert status == 2 and err.startswith("siloheap: error: material.beta:"), (command, err)
+        assert len(err.splitlines()) == 1 and "β/(γL) = 1e-18" in err
+    assert _main(capsys, "similarity", write_case(text.format("1e9")))[0] == 0
+
+
+def test_a_singular_newton_system_keeps_the_standard_output_clean(capfd, write_case):
+    """A reference run cut at max_steps = 150 (rectangle 1 × 4.25, β = 0.01): Newton meets a singular system.
+
+    SuperLU's BLAS wrote "On entry to DGEMV parameter number 2 had an illegal value" three
+    times on descriptor 1 while factorising it, before --json's output (found by the
+    hypothesis layer). Now: exit 1, one line on standard error, nothing on standard output.
+    """
+    from siloheap.interfaces.cli import main
+
+    case = write_case('[silo]\nshape = "rectangle"\nsize = [1.0, 4.25]\n[material]\nbeta = 0.01\n[grid]\nh = 0.25\n'
+                      '[evolution]\nmax_steps = 150\n[[source]]\nkind = "box"\nlower = [0.375, 2.0]\n'
+                      'upper = [0.625, 2.25]\nintensity = 1.0\n')  # fmt: skip
+    status = main(["stability", str(case), "--json", "--modes", "2"])
+    out, err = capfd.readouterr()
+    assert status == 1 and out == "" and len(err.splitlines()) == 1 and "did not converge" in err
+
+
+@pytest.mark.parametrize("h", [0.1, 0.01])
+def test_the_exchange_bound_is_where_newton_stops_converging(h):
+    """1D box, L = 1: the bound on β/(γL), ε·(L/h)/EXCHANGE_RTOL, is where Newton's decrement meets its tolerance.
+
+    At twice the bound the finite elements converge (decrement ≤ 1e-8; measured 4e-9 to 6e-9)
+    and c is exact (the source's mean, 0.2); at half of it the case is refused naming
+    material.beta (Newton stalled there: decrement 2e-8 at h = 0.01 and 4e-8 at h = 0.1 for
+    β = 1e-8 and 1e-9).
+    """
+    from siloheap.solutions.true import NEWTON_TOL
+
+    bound = np.finfo(float).eps / h / validate.EXCHANGE_RTOL
+    case = sh.Case(silo=sh.Interval(1.0), source=[sh.Box([0.4], [0.6], 1.0)], h=h)
+    result = sh.similarity(case.replace(material=sh.Material(beta=2 * bound)), "fe")
+    assert result.meta["newton_decrement"] <= NEWTON_TOL and result.c == pytest.approx(0.2, rel=1e-12)
+    _refused(lambda: sh.similarity(case.replace(material=sh.Material(beta=bound / 2)), "fe"), "material.beta")
 
 
 def test_a_point_mass_of_1e300_solves():

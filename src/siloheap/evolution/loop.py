@@ -86,7 +86,31 @@ def make_stepper(case, options):
         from .mesh.outlets import OpenMeshStepper
 
         chosen = {GridStepper: OpenGridStepper, MeshStepper: OpenMeshStepper}.get(chosen, chosen)
-    return chosen(case, options)
+    stepper = chosen(case, options)
+    from ..problem.validate import check_time_scales
+
+    check_time_scales(case.material, stepper.mass_rate(0.0) / stepper.area, _size(case.silo), options.max_steps)
+    return stepper
+
+
+def _size(silo):
+    """The silo's diameter: its bounding box's longest side."""
+    lower, upper = silo.bounds()
+    return float(np.max(np.asarray(upper) - np.asarray(lower)))
+
+
+def _step_scale(case, options, stepper):
+    """The run's own step scale, against which a Δt is a collapse (DT_MIN_RTOL of it).
+
+    The first stable step safety / first_rate, or, where the pour is fast, the step on the
+    similarity state: the rolling layer V ≈ cL/(βα) transported at βV/h² asks
+    Δt ≈ safety · α²βh / (cL · first_rate); a step 1e-100 long at intensity 1e100 is that
+    run's own scale, not a collapse. The threshold alone moves: accepted steps are the same.
+    """
+    c = stepper.mass_rate(0.0) / stepper.area
+    m = case.material
+    fast = c * _size(case.silo) / (m.alpha**2 * m.beta * case.h) if c > 0 else 0.0
+    return options.safety / (stepper.first_rate * max(1.0, fast)) if math.isfinite(fast) else None
 
 
 class Evolution:
@@ -193,7 +217,7 @@ class Evolution:
         # A step lands on the time the source becomes constant: every step after it is a static source's.
         since = [stepper.constant_after] if 0 < stepper.constant_after < opts.t_max else []
         control = TimeStepController(
-            opts.safety, [*opts.snapshots, opts.t_max, *since], opts.t_max, step=opts.safety / stepper.first_rate
+            opts.safety, [*opts.snapshots, opts.t_max, *since], opts.t_max, step=_step_scale(self.case, opts, stepper)
         )
         u_new, v_new = np.empty_like(state.u), np.empty_like(state.v)
         start = time.monotonic()

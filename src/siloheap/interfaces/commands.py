@@ -93,7 +93,7 @@ def cmd_check(args):
     from ..discretisations.mesh import mesh_silo
     from ..evolution.loop import make_stepper
     from ..problem.case import load_case
-    from ..problem.validate import check_inlets_on_mesh
+    from ..problem.validate import check_exchange_resolved, check_inlets_on_mesh
 
     case = load_case(args.case)
     g = Grid(case.silo, case.h)
@@ -101,6 +101,7 @@ def cmd_check(args):
     mesh = mesh_silo(case.silo, case.h)
     if not case.source.time_dependent:  # what similarity would refuse (a moving inlet has no similarity solution)
         check_inlets_on_mesh(case.source, case.h)
+        check_exchange_resolved(case.silo, case.material, case.h)
     summary = CheckSummary(
         silo=case.silo.kind,
         dim=case.dim,

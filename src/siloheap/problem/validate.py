@@ -19,6 +19,17 @@ mesh is built:
   about twice its length over w nodes (measured: an annulus whose hole is 1e-6 from the
   wall, h = 0.1, 8.3·10⁶ nodes and 18 s of meshing; a needle ellipse 1 × 1e-7, 2·10⁷
   nodes), and the evolution's time step shrinks with the smallest triangle;
+* **the exchange against round-off** (:func:`check_exchange_resolved`, before a
+  similarity solution or a stability analysis): on slopes the similarity state's
+  exchange e(U) = γ(α − |∇U|) is α times about β/(γL) (L the silo's size: the rolling
+  layer carries the pour across the silo, βαV ≈ cL, and e V = c); heights of size αL
+  give slopes rounded to ε·L/h of α, so β/(γL) must exceed that by 1/EXCHANGE_RTOL;
+* **the intensity against the exchange** (:func:`check_time_scales`, when the
+  evolution's stepper is built): the pour's transport runs at the rate βc/(γL), the
+  exchange at γα (docs/stability.md §1: only the similarity pair, not the evolution,
+  is invariant under f → λf); an explicit step follows the faster, a verdict waits for
+  the slower, so a run without evolution.max_steps whose ratio exceeds
+  MAX_RATE_RATIO is refused;
 * **size of the description**: a polygon has at most MAX_VERTICES vertices (its
   simplicity test and the feature search compare every pair of edges); a moving
   ball's path at most MAX_PATH_ROWS rows, and its stay inside the silo is checked at
@@ -51,6 +62,10 @@ __all__ = [
     "polygon_features",
     "check_path_inside",
     "check_inlets_on_mesh",
+    "EXCHANGE_RTOL",
+    "check_exchange_resolved",
+    "MAX_RATE_RATIO",
+    "check_time_scales",
 ]
 
 #: Lengths (sizes, radii, coordinates' spans) at least this: a square of it is a normal
@@ -63,6 +78,16 @@ MAX_LENGTH = 1e100
 MAX_OFFSET_RATIO = 1e8
 #: The smallest feature of a meshed silo at least this fraction of h.
 MESH_FEATURE_RATIO = 1e-2
+#: The similarity state's exchange α − |∇U| resolved by the slopes' round-off to this
+#: relative accuracy at least (measured, 1D box, h = 0.1 and 0.01: Newton on the
+#: finite elements converges down to β/(γL) = 1e-9 · L/h and fails below 1e-10 · L/h,
+#: where this bound, 2.2e-16 · (L/h) / 1e-6, lies).
+EXCHANGE_RTOL = 1e-6
+#: The transport's rate βc/(γL) at most this many times the exchange's γα in a run
+#: without max_steps (measured, 1D box, h = 0.05: ratio 2e5 (intensity 1e6) ends
+#: "does not settle" after 152 075 steps; ratio 2e8 had not reached every wall after
+#: 20 000 steps, at t = 9e-4 of an exchange time 1).
+MAX_RATE_RATIO = 1e6
 #: Vertices of a polygon at most (checking one of 2000 vertices takes about a second).
 MAX_VERTICES = 2000
 #: A moving ball's path: at most this many rows ...
@@ -236,3 +261,70 @@ def check_inlets_on_mesh(source, h):
                 f"the inlet's size {size:.3g} is below h/{1 / MESH_FEATURE_RATIO:g} = {floor:.3g}: the finite elements "
                 'cannot integrate it; at this h it is a point source (kind = "point", its mass)',
             )
+
+
+def check_exchange_resolved(silo, material, h):
+    r"""Refuse a rolling layer so thin against the silo that the similarity state's exchange is round-off.
+
+    In the similarity state the rolling layer carries the pour to the walls along
+    slopes close to α: βα V ≈ c L and γ(α − |∇U|) V = c give a relative gap
+    (α − |∇U|)/α ≈ β/(γL), the model's own dimensionless group (docs/stability.md §1:
+    it is invariant under x → λx, t → t/μ and the scaling of f). The heights, of size
+    αL, carry the slopes (differences over h) to ε·L/h of α; the gap is then known to
+    ε·(L/h)/(β/(γL)) of itself, and V = c/(γ gap) no better. Where that exceeds
+    :data:`EXCHANGE_RTOL` no solver in double precision can find the state (measured:
+    Newton's decrement stalls at about 0.015 ε (L/h)/(β/(γL)), 4e-8 for β = 1e-9,
+    L = 1, h = 0.1).
+
+    Parameters
+    ----------
+    silo : siloheap.problem.domains.Silo
+    material : siloheap.problem.material.Material
+    h : float
+
+    Raises
+    ------
+    CaseError
+        Naming ``material.beta``, with the group and the bound.
+    """
+    lower, upper = silo.bounds()
+    size = float(np.max(np.asarray(upper) - np.asarray(lower)))
+    group = float(material.beta) / (float(material.gamma) * size)
+    floor = np.finfo(float).eps * (size / h) / EXCHANGE_RTOL
+    if not group >= floor:
+        raise CaseError(
+            "material.beta",
+            f"the group β/(γL) = {group:.3g} (L = {size:.3g}, the silo's size) is below ε·(L/h)/{EXCHANGE_RTOL:g} = "
+            f"{floor:.3g}: the similarity state's exchange α − |∇U| ≈ αβ/(γL) is lost to the slopes' round-off "
+            "at this h (raise β against γL, or coarsen h)",
+        )
+
+
+def check_time_scales(material, c, length, max_steps):
+    r"""Refuse an unbounded evolution whose pour is so fast against the exchange that it cannot end.
+
+    Rolling grains cross the heap at the rate βc/(γL) (:func:`siloheap.evolution.trackers.
+    relaxation_time`), the layers exchange at the rate γα. The explicit step follows the
+    transport (Δt ∝ 1/c on the similarity state), and the approach to similarity, or the
+    oscillation's verdict, waits for the exchange: the steps a run needs grow like the
+    ratio Π = βc/(γ²αL). The similarity pair scales exactly with c (U, λV, λc), the
+    evolution does not: Π is the model's own group (c* itself is a value of it). A run
+    without ``evolution.max_steps`` whose Π exceeds :data:`MAX_RATE_RATIO` is refused;
+    with it, it runs its steps.
+
+    Raises
+    ------
+    CaseError
+        Naming ``source``, with Π and the bound.
+    """
+    if max_steps is not None or not c > 0:
+        return
+    ratio = float(material.beta) * c / (float(material.gamma) ** 2 * float(material.alpha) * length)
+    if ratio > MAX_RATE_RATIO:
+        raise CaseError(
+            "source",
+            f"its mean intensity c = {c:.3g} makes the transport's rate βc/(γL) {ratio:.3g} times the exchange's γα "
+            f"(at most {MAX_RATE_RATIO:g} without evolution.max_steps): the explicit steps follow the transport and "
+            "the run's end waits for the exchange, about that many times more steps; give evolution.max_steps, or "
+            "siloheap similarity for the similarity pair, which scales exactly with c",
+        )

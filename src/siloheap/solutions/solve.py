@@ -44,10 +44,11 @@ def similarity(case, method="fe", **options):
         from .exact import exact_similarity
 
         return exact_similarity(case)
-    from ..problem.validate import check_inlets_on_mesh
+    from ..problem.validate import check_exchange_resolved, check_inlets_on_mesh
     from .scaling import scaled_similarity  # sources far from unit size: f/λ solved, (U, λV, λc) returned
 
     check_inlets_on_mesh(case.source, case.h)
+    check_exchange_resolved(case.silo, case.material, case.h)
 
     if method == "fe":
         from .true import solve_true_similarity
