@@ -43,12 +43,29 @@ __all__ = [
     "FitSummary",
     "PlaceSummary",
     "OUTPUTS",
+    "with_units",
 ]
 
 
 def optional(default=None):
     """A field that is written only when it has a value."""
     return field(default=default, metadata={"optional": True})
+
+
+def with_units(summary, case, **quantities):
+    """The summary with its ``units`` map for a case in units (unchanged for a dimensionless case).
+
+    The keys of ``type(summary).QUANTITIES`` (``quantities`` overriding them) that the
+    summary writes with a value, each with its unit in the case's units (docs/outputs.md).
+    """
+    if case.units is None:
+        return summary
+    written = summary.to_dict()
+    named = {**type(summary).QUANTITIES, **quantities}
+    summary.units = case.units.labels(
+        {key: quantity for key, quantity in named.items() if written.get(key) is not None}, case.dim
+    )
+    return summary
 
 
 @dataclass
@@ -300,6 +317,29 @@ class FillResult(Output):
     volume_rate: float
     units: dict | None = optional()
     steps: int | None = optional()
+    spill_time: float | None = optional()
+    spill_part: str | None = optional()
+    stored_volume_at_spill: float | None = optional()
+    stored_mass_at_spill: float | None = optional()
+    outflow_at_spill: float | None = optional()
+    mass_error_at_spill: float | None = optional()
+    stored_volume_steady: float | None = optional()
+    stored_mass_steady: float | None = optional()
+    outflow_steady: float | None = optional()
+    mass_error_steady: float | None = optional()
+    steady_time: float | None = optional()
+    steady_converged: bool | None = optional()
+    first_event: str | None = optional()
+
+    QUANTITIES: ClassVar[dict] = {
+        "height": "length", "roof_angle": "angle", "time_to_full": "time", "stored_volume": "volume",
+        "stored_mass": "mass", "effective_capacity": "fraction", "geometric_volume": "volume", "air_volume": "volume",
+        "rolling_volume": "volume", "wall_height_min": "length", "wall_height_max": "length", "height_range": "length",
+        "touch_point": "length", "rise_speed": "speed", "volume_rate": "volume_rate", "spill_time": "time",
+        "stored_volume_at_spill": "volume", "stored_mass_at_spill": "mass", "outflow_at_spill": "volume",
+        "mass_error_at_spill": "fraction", "stored_volume_steady": "volume", "stored_mass_steady": "mass",
+        "outflow_steady": "volume", "mass_error_steady": "fraction", "steady_time": "time",
+    }  # fmt: skip
 
 
 @dataclass

@@ -37,6 +37,10 @@ Gauss–Legendre panels, and from the true finite-element similarity solution el
 evolution from the empty silo until u + v first reaches T at a node, and reads the same
 numbers off that state (the similarity shape is then not assumed: docs/units.md §3).
 
+A silo with open edges has no similarity shape: it fills until it spills over an open
+part and tends to a steady state, and :func:`fill` runs the evolution
+(:mod:`siloheap.analyses.fill_open`, docs/units.md §6).
+
 References
 ----------
 docs/units.md §3 (the method and the measured tables); docs/method.md §2–§3.
@@ -49,10 +53,12 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import CaseError
-from ..outputs import FillResult
+from ..outputs import FillResult, with_units
 from ..problem import units as _units
-from ..problem.boundary import nearest_part, require_kinds
+from ..problem.boundary import nearest_part
 from ..problem.domains import Disk, Interval
+from ..problem.openings import is_open
+from .fill_open import WALL_LAYER, fill_open, near_point_inlets
 
 __all__ = [
     "fill", "fill_with_heap", "labelled", "FILL_METHODS", "QUADRATURE_PANELS", "QUADRATURE_POINTS", "WALL_LAYER",
@@ -65,9 +71,6 @@ FILL_METHODS = ("auto", "exact", "fe", "evolution")
 QUADRATURE_PANELS = 2048
 #: Gauss points per panel.
 QUADRATURE_POINTS = 8
-#: An evolution's wall nodes: those within this many h of the wall (the first layer of
-#: a staircase grid lies within h/√2 of a curved wall).
-WALL_LAYER = 0.75
 #: An evolution fills for at most this many times |volume below the top| / F: the heap
 #: touches the top before the silo could hold all it was poured.
 T_MAX_FACTOR = 1.5
@@ -127,7 +130,7 @@ def _exact_profile(case):
         )
     radius, center = float(silo.radius), np.array(silo.center)
     # A ball's edge, and for a point inlet the edge of the disk of radius h where the touch is
-    # judged by U alone (_near_point_inlets): both are knots.
+    # judged by U alone (near_point_inlets): both are knots.
     breaks = [term.radius if term.kind == "ball" else case.h if term.kind == "point" else 0.0 for term in source]
     r, w, knots = _gauss_panels(radius, breaks)
     U, V, c = similarity_radial(source, radius, center, material, np.concatenate([r, knots]))
@@ -204,31 +207,7 @@ def labelled(result):
     }
 
 
-def _labels(case):
-    """The FillResult's units map for a case in units, None for a dimensionless case."""
-    if case.units is None:
-        return None
-    of = lambda quantity: case.units.of(quantity, case.dim)  # noqa: E731
-    return {
-        "height": of("length"),
-        "roof_angle": "deg",
-        "time_to_full": of("time"),
-        "stored_volume": of("volume"),
-        "stored_mass": of("mass"),
-        "effective_capacity": of("fraction"),
-        "geometric_volume": of("volume"),
-        "air_volume": of("volume"),
-        "rolling_volume": of("volume"),
-        "wall_height_min": of("length"),
-        "wall_height_max": of("length"),
-        "height_range": of("length"),
-        "touch_point": of("length"),
-        "rise_speed": of("speed"),
-        "volume_rate": of("volume_rate"),
-    }
-
-
-def fill(case, height, roof_angle=None, method="auto"):
+def fill(case, height=None, roof_angle=None, method="auto"):
     """The silo filled until its heap first touches the top; see :func:`fill_with_heap`.
 
     Returns
@@ -238,16 +217,19 @@ def fill(case, height, roof_angle=None, method="auto"):
     return _fill(case, height, roof_angle, method)[0]
 
 
-def fill_with_heap(case, height, roof_angle=None, method="auto"):
+def fill_with_heap(case, height=None, roof_angle=None, method="auto"):
     """The silo filled until its heap first touches the top.
 
     Parameters
     ----------
     case : siloheap.problem.case.Case
-        Every boundary part a wall (a silo, or a closed bay).
-    height : float or str
+        A silo (every boundary part a wall), or a silo with open parts (a bay with an
+        open front): then :func:`siloheap.analyses.fill_open.fill_open`, the evolution to
+        the first spill and the steady state.
+    height : float or str, optional
         H, the height of the wall: a number in the case's length unit, or a quantity
-        ("20 m") for a case in units.
+        ("20 m") for a case in units. Needed for a closed silo; with open edges optional
+        (the first touch of the top is then also reported).
     roof_angle : str, optional
         θ with units ("30 deg"): a conical roof rising from the wall at H, T = H + tan θ · d.
         None (default): a flat top at H.
@@ -264,13 +246,15 @@ def fill_with_heap(case, height, roof_angle=None, method="auto"):
         The heap when it touches the top, for a figure: the similarity solution on its
         nodes (the exact formulas' on the mesh of size h) with U replaced by the standing
         layer's height then, U − max g + H (the free surface is that + V), or the
-        evolution's state then.
+        evolution's state then; with open edges the evolution's state at its end (the
+        steady state where it settled).
 
     Raises
     ------
     CaseError
-        A bad height or angle, a part of the boundary that is not a wall, a height the
-        similarity heap exceeds already at its foot, an exact method where none exists.
+        A bad height or angle, no height for a closed silo, a roof or a similarity method
+        with open edges, a height the similarity heap exceeds already at its foot, an
+        exact method where none exists.
     """
     summary, profile = _fill(case, height, roof_angle, method)
     if summary.method == "evolution":
@@ -286,34 +270,24 @@ def fill_with_heap(case, height, roof_angle=None, method="auto"):
     return summary, dataclasses.replace(result, U=result.U - float(g.max()) + summary.height)
 
 
-def _near_point_inlets(case, points):
-    """True at the points within h of a point inlet of a 2D silo, where V is the stream's (∝ 1/r).
-
-    There the touch is judged by the standing layer alone (the module's docstring); a 1D
-    point inlet's rolling layer is finite (Example 1) and needs no such exclusion.
-    """
-    points = np.asarray(points, dtype=float).reshape(len(points), -1)
-    near = np.zeros(len(points), dtype=bool)
-    if case.dim != 2:
-        return near
-    for term in case.source:
-        if term.kind == "point":
-            near |= np.linalg.norm(points - np.asarray(term.at, dtype=float), axis=1) < case.h
-    return near
-
-
 def _surface(case, points, U, V):
     """The height the touch is judged by: U + V, and U alone within h of a 2D point inlet."""
-    return np.where(_near_point_inlets(case, points), U, U + V)
+    return np.where(near_point_inlets(case, points), U, U + V)
 
 
 def _fill(case, height, roof_angle, method):
     """The FillResult and what it was read from (a _Profile, or the evolution's result)."""
-    parts = case.silo.boundary_parts()
-    require_kinds(parts, range(len(parts)), ("wall",), "fill (open edges wait for their own issue)")
-    H = _length(height, case, "height")
     if case.source.time_dependent:
         raise CaseError("source", "fill needs a source that does not change with time")
+    if is_open(case.silo):  # no similarity shape: the evolution to the first spill and the steady state
+        if roof_angle is not None:
+            raise CaseError("roof_angle", "a silo with open edges has a flat top only (no wall all round to rise from)")
+        if method not in FILL_METHODS:
+            raise CaseError("method", f"must be one of {', '.join(FILL_METHODS)} (got {method!r})")
+        return fill_open(case, None if height is None else _length(height, case, "height"), method)
+    if height is None:
+        raise CaseError("height", "a closed silo needs the height of its wall (--height): it fills until the top")
+    H = _length(height, case, "height")
     tan_theta = 0.0 if roof_angle is None else _roof_slope(roof_angle)
     if method not in FILL_METHODS:
         raise CaseError("method", f"must be one of {', '.join(FILL_METHODS)} (got {method!r})")
@@ -350,7 +324,7 @@ def _result(case, p, H, tan_theta, roof_angle):
     if foot - g_max + H < 0 or stored <= 0:
         raise CaseError("height", f"the heap's similarity shape is {g_max - foot:.4g} tall: H must exceed it")
     density = case.material.bulk_density
-    return FillResult(
+    summary = FillResult(
         method=p.method,
         height=H,
         roof_angle=0.0 if roof_angle is None else math.degrees(math.atan(tan_theta)),
@@ -367,8 +341,8 @@ def _result(case, p, H, tan_theta, roof_angle):
         touch_point=p.points[top].tolist(),
         rise_speed=p.rate / p.area,
         volume_rate=p.rate,
-        units=_labels(case),
     )
+    return with_units(summary, case)
 
 
 def _top_distance_integral(case):
@@ -413,7 +387,7 @@ def _by_evolution(case, H, tan_theta, roof_angle):
     stepper = evolution.stepper
     evolution.options = evolution.options.replace(t_max=T_MAX_FACTOR * geometric / stepper.mass_rate(0.0))
     d = nearest_part(case.silo.boundary_parts(), stepper.points)[1]
-    near = _near_point_inlets(case, stepper.points)
+    near = near_point_inlets(case, stepper.points)
     touch = TouchTop(H + tan_theta * d, near)
     result = evolution.run(trackers=[touch])
     if result.meta["stop"] != "full":
@@ -440,7 +414,6 @@ def _by_evolution(case, H, tan_theta, roof_angle):
         touch_point=stepper.points[first].tolist(),
         rise_speed=result.c,
         volume_rate=result.c * stepper.area,
-        units=_labels(case),
         steps=result.steps,
     )
-    return summary, result
+    return with_units(summary, case), result

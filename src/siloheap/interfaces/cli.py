@@ -121,7 +121,8 @@ def build_parser():
     p = sub.add_parser("fill", help="the silo filled until the heap first touches the top: capacity and time")
     p.add_argument("case", help="TOML case file")
     p.add_argument(
-        "--height", required=True, help="the wall's height: a quantity ('20 m') or a number in the case's length unit"
+        "--height",
+        help="the wall's height: a quantity ('20 m') or a number in the case's length unit (optional with open edges)",
     )
     p.add_argument(
         "--roof-angle", help="a conical roof rising from the wall at the height, e.g. '30 deg' (default: flat)"

@@ -4,7 +4,7 @@ import json
 import math
 import sys
 
-from ..outputs import Output
+from ..outputs import Output, with_units  # with_units: the helper every output uses, here for the commands
 
 __all__ = [
     "error_line",
@@ -13,22 +13,6 @@ __all__ = [
     "to_json",
     "with_units",
 ]
-
-
-def with_units(summary, case, **quantities):
-    """The summary with its ``units`` map for a case in units (unchanged for a dimensionless case).
-
-    The keys of ``type(summary).QUANTITIES`` (``quantities`` overriding them) that the
-    summary writes with a value, each with its unit in the case's units (docs/outputs.md).
-    """
-    if case.units is None:
-        return summary
-    written = summary.to_dict()
-    named = {**type(summary).QUANTITIES, **quantities}
-    summary.units = case.units.labels(
-        {key: quantity for key, quantity in named.items() if written.get(key) is not None}, case.dim
-    )
-    return summary
 
 
 def print_summary(summary, as_json, title):

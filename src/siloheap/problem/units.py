@@ -138,7 +138,7 @@ class Units:
         Parameters
         ----------
         quantity : {"length", "time", "volume", "mass", "fraction", "volume_rate", "mass_rate", "speed", \
-                    "rate", "angular_frequency"}
+                    "rate", "angular_frequency", "angle"}
         dim : int
             The silo's dimension: in 1D a volume is an area per unit width (m^2) and a
             mass a mass per unit width (kg/m).
@@ -156,6 +156,7 @@ class Units:
             "volume_rate": f"{volume}/{time}",
             "mass_rate": f"{mass}/{time}" if dim == 2 else f"{mass}/({time} {length})",
             "speed": f"{length}/{time}",
+            "angle": "deg",
         }
         return labels[quantity]
 
