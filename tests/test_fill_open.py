@@ -176,9 +176,10 @@ def test_a_height_is_touched_before_or_after_the_spill():
     assert high.first_event == "spill" and high.time_to_full is None and high.stored_volume is None
 
 
-def test_fill_on_the_bay_from_the_command_line():
+def test_fill_on_the_bay_from_the_command_line(tmp_path):
     """examples/cases/bay.toml (open at y = 0): the spill over the front, the steady state, the
-    balance; a closed silo without --height, a roof and a similarity method on it refused in one line."""
+    balance; stopped before it settles, exit 4 with steady_converged false; a closed silo without
+    --height, a roof and a similarity method on it refused in one line."""
     run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", "examples/cases/bay.toml", "--json"],
                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert run.returncode == 0, run.stderr
@@ -187,6 +188,14 @@ def test_fill_on_the_bay_from_the_command_line():
     assert 0 < result["stored_volume_at_spill"] < result["stored_volume_steady"]
     assert abs(result["mass_error_at_spill"]) <= 1e-12 and abs(result["mass_error_steady"]) <= 1e-12
     assert result["time_to_full"] is None and "units" not in result
+    short = tmp_path / "short.toml"  # the same bay stopped at t = 5: spilled, not settled (exit 4, as steady)
+    short.write_text((ROOT / "examples/cases/bay.toml").read_text().replace("t_max = 400.0", "t_max = 5.0"))
+    run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", str(short), "--json"],
+                         capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert run.returncode == 4, run.stderr
+    unsettled = json.loads(run.stdout)
+    assert unsettled["steady_converged"] is False and unsettled["steady_time"] == pytest.approx(5.0, rel=1e-12)
+    assert unsettled["spill_time"] == result["spill_time"] and abs(unsettled["mass_error_steady"]) <= 1e-12
     for args, key in [(["examples/cases/table1.toml"], "height"),
                       (["examples/cases/bay.toml", "--roof-angle", "10 deg"], "roof_angle"),
                       (["examples/cases/bay.toml", "--method", "fe"], "method")]:  # fmt: skip

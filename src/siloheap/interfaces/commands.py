@@ -305,13 +305,17 @@ def cmd_fill(args):
         need_extra("--plot", "plot")
     case, method = load_case(args.case), "evolution" if args.evolve else args.method
     result, heap = fill_with_heap(case, args.height, roof_angle=args.roof_angle, method=method)
+    spills = result.steady_converged is not None  # open edges: the spill and the steady state (docs/units.md §6)
     if args.plot:
         from .plotting import plot_result
 
-        plot_result(heap, args.plot, title=f"{case.title or args.case}: full at H = {args.height}")
-    print_summary(
-        result if args.json else labelled(result), args.json, f"{args.case} filled to the top ({result.method})"
-    )
+        moment = f"full at H = {args.height}"
+        if spills:
+            moment = "steady state" if result.steady_converged else f"unsettled at t = {result.steady_time:.4g}"
+        plot_result(heap, args.plot, title=f"{case.title or args.case}: {moment}")
+    what = "filled until it spills and settles" if spills else "filled to the top"
+    print_summary(result if args.json else labelled(result), args.json, f"{args.case} {what} ({result.method})")
+    return EXIT_UNSTABLE if result.steady_converged is False else EXIT_OK
 
 
 def cmd_stability(args):
