@@ -202,3 +202,27 @@ def test_fill_on_the_bay_from_the_command_line(tmp_path):
         run = subprocess.run([sys.executable, "-m", "siloheap.interfaces.cli", "fill", *args],
                              capture_output=True, text=True, cwd=ROOT)  # fmt: skip
         assert run.returncode == 2 and run.stderr.count("\n") == 1 and f"error: {key}:" in run.stderr
+
+
+def test_an_open_fill_in_units_carries_them():
+    """examples/cases/bay.toml given in metres and seconds with a bulk density: the same numbers as the
+    dimensionless bay (its values are SI), masses = 780 kg/m³ × volumes, and a units map naming
+    every quantity written (with_units, as the other outputs)."""
+    import tomllib
+
+    data = tomllib.loads((ROOT / "examples/cases/bay.toml").read_text())
+    data["grid"]["h"] = 0.1
+    bare = fill(Case.from_dict(data))
+    data["silo"]["size"] = ["2 m", "1 m"]
+    data["material"] = {"alpha": 1.0, "beta": "1 m/s", "gamma": "1 /s", "bulk_density": "780 kg/m^3"}
+    data["source"][0].update(center=["1 m", "0.7 m"], radius="15 cm", intensity="2 m/s")
+    metric = fill(Case.from_dict(data))
+    assert metric.spill_time == pytest.approx(bare.spill_time, rel=1e-12)
+    assert metric.stored_volume_steady == pytest.approx(bare.stored_volume_steady, rel=1e-12)
+    assert metric.stored_mass_at_spill == pytest.approx(780.0 * metric.stored_volume_at_spill, rel=1e-15)
+    assert metric.stored_mass_steady == pytest.approx(780.0 * metric.stored_volume_steady, rel=1e-15)
+    written = {k for k, v in metric.to_dict().items() if v is not None and k in type(metric).QUANTITIES}
+    assert set(metric.units) == written
+    assert (metric.units["spill_time"], metric.units["stored_volume_steady"], metric.units["stored_mass_at_spill"]) == (
+        "s", "m^3", "kg")  # fmt: skip
+    assert bare.units is None
