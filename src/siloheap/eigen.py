@@ -284,8 +284,11 @@ def rightmost_eigenvalues(
 def _dense_rightmost(J, modes, null, subspace):
     """The rightmost eigenvalues of a small system from all of them (LAPACK), on the range of P (and Π).
 
-    The eigenvectors of the projected matrix ΠPJΠ outside the range of ΠP (the removed
-    null mode, the other symmetry classes: eigenvalue 0 there) are dropped.
+    J restricted to that range, which it leaves invariant: with Q an orthonormal basis of
+    it (the left singular vectors of ΠP), JQ = Q(QᵀJQ), and the eigenpairs of QᵀJQ are
+    those of J there. (Taking the eigenvectors of ΠPJΠP and dropping those outside the
+    range dropped every one of a degenerate eigenspace that LAPACK mixed with the removed
+    mode: a uniform rain of 1e-27 on 5 nodes, no eigenvalue at all.)
     """
     import scipy.linalg
 
@@ -296,10 +299,11 @@ def _dense_rightmost(J, modes, null, subspace):
         eye = eye - np.outer(e, w) / float(w @ e)
     if subspace is not None:
         eye = np.column_stack([subspace(eye[:, k]) for k in range(N)])
-    A = eye @ J.toarray() @ eye
-    lam, vec = scipy.linalg.eig(A)
-    inside = np.linalg.norm(eye @ vec - vec, axis=0) <= 1e-8 * np.linalg.norm(vec, axis=0)
-    lam_u, vec_u = _upper_half(lam[inside], vec[:, inside], SAME_RTOL)
+    left, singular, _ = np.linalg.svd(eye)
+    Q = left[:, singular > 1e-8 * singular[0]] if singular[0] > 0 else left[:, :0]
+    lam, small = scipy.linalg.eig(Q.T @ (J @ Q))
+    vec = Q @ small
+    lam_u, vec_u = _upper_half(lam, vec, SAME_RTOL)
     order = np.argsort([-z.real for z in lam_u])[:modes]
     lam = np.array([lam_u[k] for k in order], dtype=complex)
     vec = np.column_stack([vec_u[k] for k in order]) if len(order) else np.zeros((N, 0), complex)
