@@ -87,7 +87,8 @@ class SpillWatch(Tracker):
     near : ndarray of bool, shape (n,)
         The nodes within h of a 2D point inlet (judged by u alone).
     walls : ndarray of bool, shape (n,)
-        The nodes within :data:`WALL_LAYER` h of a wall part (the heap's height at the wall).
+        The nodes within :data:`WALL_LAYER` h of the boundary whose nearest part is a wall
+        (the heap's height at the wall).
     """
 
     def __init__(self, top, near, walls):
@@ -167,12 +168,11 @@ def fill_open(case, height=None, method="auto"):
         raise CaseError("method", "a silo with open edges has no similarity shape: fill runs the evolution (auto)")
     evolution = Evolution(case)
     stepper = evolution.stepper
+    # The wall nodes: within WALL_LAYER h of the boundary, a wall the nearest part (not the
+    # open nodes at a gate's ends, held at u = 0).
     parts = case.silo.boundary_parts()
-    walls = [p for p in parts if not p.open]
-    if walls:
-        walls = nearest_part(walls, stepper.points)[1] <= WALL_LAYER * case.h
-    else:
-        walls = np.zeros(len(stepper.points), dtype=bool)
+    nearest, distance = nearest_part(parts, stepper.points)
+    walls = (distance <= WALL_LAYER * case.h) & np.array([not parts[k].open for k in nearest], dtype=bool)
     watch = SpillWatch(None if height is None else float(height), near_point_inlets(case, stepper.points), walls)
     result = evolution.run(trackers=[watch])
     density = case.material.bulk_density
