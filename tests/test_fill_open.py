@@ -226,3 +226,14 @@ def test_an_open_fill_in_units_carries_them():
     assert (metric.units["spill_time"], metric.units["stored_volume_steady"], metric.units["stored_mass_at_spill"]) == (
         "s", "m^3", "kg")  # fmt: skip
     assert bare.units is None
+
+
+def test_the_page_refuses_an_open_case_in_one_line():
+    """siloheap serve's numbers are fill's from the similarity shape, recomputed in under a second: a
+    bay with an open front (no similarity shape; fill runs the evolution) is refused naming boundary."""
+    from siloheap.errors import CaseError
+    from siloheap.interfaces.serve import page_heap
+    from siloheap.problem.case import load_case
+
+    with pytest.raises(CaseError, match=r"^boundary: the page fills closed silos"):
+        page_heap(load_case(ROOT / "examples/cases/bay.toml"), 2.0)

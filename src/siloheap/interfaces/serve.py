@@ -189,6 +189,12 @@ def page_heap(case, height):
     top : float
         The height of the top, in the case's length unit.
     """
+    from ..problem.openings import is_open
+
+    if is_open(case.silo):  # no similarity shape: fill runs the evolution, far from the page's second
+        raise CaseError(
+            "boundary", "the page fills closed silos: with open edges use siloheap fill CASE (docs/units.md §6)"
+        )
     fill_with_heap = _fill()
     if fill_with_heap is not None:
         filled, heap = fill_with_heap(case, height)
