@@ -397,6 +397,24 @@ def test_small_systems_are_solved_densely_with_the_null_mode_removed(monkeypatch
     assert np.all(lam.imag == 0) and info["residual"] < 1e-12
 
 
+def test_a_degenerate_spectrum_is_solved_densely_on_the_projectors_range():
+    """J = 0 on 10 unknowns, the constant null mode removed: two eigenvalues 0, eigenvectors mass-free.
+
+    Exact: every eigenvalue of J is 0 and the range of P = I − 1wᵀ/wᵀ1 (w = 1) is J-invariant.
+    LAPACK's eigenvectors of PJP mixed that eigenspace with the removed mode, and the filter
+    that dropped vectors outside the range dropped all of them (a uniform rain of 1e-27 on
+    5 nodes: ``stability`` found no eigenvalue, exit 70).
+    """
+    import scipy.sparse as sp
+
+    from siloheap import eigen
+
+    ones = np.ones(10)
+    lam, vec, info = eigen.rightmost_eigenvalues(sp.csr_matrix((10, 10)), 2, null=(ones, ones))
+    assert info["dense"] and len(lam) == 2 and np.all(lam == 0)
+    np.testing.assert_allclose(ones @ vec, 0, atol=1e-13)
+
+
 def test_more_modes_than_unknowns_are_refused():
     """Asking 42 eigenvalues of a 42-unknown system with its null mode removed: refused naming modes."""
     from siloheap import eigen

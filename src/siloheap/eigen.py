@@ -273,7 +273,7 @@ def rightmost_eigenvalues(
     order = np.argsort([-z.real for z in found_l])[:modes]
     lam = np.array([found_l[k] for k in order])
     vec = np.column_stack([found_v[k] for k in order]) if len(order) else np.zeros((J.shape[0], 0), complex)
-    norm = abs(J).sum(axis=0).max()
+    norm = abs(J).sum(axis=0).max() or 1.0  # J = 0: residuals absolute
     res = [
         np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
     ]
@@ -307,7 +307,7 @@ def _dense_rightmost(J, modes, null, subspace):
     order = np.argsort([-z.real for z in lam_u])[:modes]
     lam = np.array([lam_u[k] for k in order], dtype=complex)
     vec = np.column_stack([vec_u[k] for k in order]) if len(order) else np.zeros((N, 0), complex)
-    norm = abs(J).sum(axis=0).max()
+    norm = abs(J).sum(axis=0).max() or 1.0  # J = 0: residuals absolute
     res = [
         np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
     ]
