@@ -604,6 +604,21 @@ def test_a_singular_newton_system_keeps_the_standard_output_clean(capfd, write_c
     assert status == 1 and out == "" and len(err.splitlines()) == 1 and "did not converge" in err
 
 
+def test_an_open_silo_narrower_than_the_lattice_is_refused_naming_h(capsys, write_case):
+    """A pentagon 2 × 0.019, every edge open: the exact steady state's lattice has no node inside it.
+
+    scikit-fmm then found "no zero contour" (exit 70, found by the hypothesis layer); now one
+    line naming grid.h, exit 2.
+    """
+    pytest.importorskip("skfmm")
+    vertices = [[1.0, 0.0], [0.309017, 0.0095106], [-0.809017, 0.0058779], [-0.809017, -0.0058779],
+                [0.309017, -0.0095106]]  # fmt: skip
+    case = write_case(f'[silo]\nshape = "polygon"\nvertices = {vertices}\n[grid]\nh = 0.25\n[boundary]\n'
+                      'open = ["all"]\n[[source]]\nkind = "uniform"\nintensity = 1.0\n')  # fmt: skip
+    status, err = _main(capsys, "steady", case, "--json")
+    assert status == 2 and err.startswith("siloheap: error: grid.h:") and len(err.splitlines()) == 1, err
+
+
 @pytest.mark.parametrize("h", [0.1, 0.01])
 def test_the_exchange_bound_is_where_newton_stops_converging(h):
     """1D box, L = 1: the bound on β/(γL), ε·(L/h)/EXCHANGE_RTOL, is where Newton's decrement meets its tolerance.

@@ -5,7 +5,8 @@ point's comfort, to 1e±120), silos placed up to 1e10 of their size from the ori
 thin features (aspect ratios to 1e-4, annuli whose hole is tiny or almost touches the
 wall), intensities and materials over many decades, and every source kind placed
 inside. Each command — ``check``, ``similarity``, ``evolve``, ``compare``,
-``stability`` — runs on each case and must keep the contract:
+``stability``, ``steady`` (the case with its whole boundary open) and ``fill`` (a wall
+ten cells high) — runs on each case and must keep the contract:
 
 * exit status in {0, 1, 2, 3, 4} (never 70, an internal error; never a crash);
 * at most one line on standard error;
@@ -23,6 +24,7 @@ SLOW_SEED.
 import json
 import math
 import os
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, seed, settings
@@ -30,7 +32,7 @@ from hypothesis import strategies as st
 
 from siloheap.interfaces.cli import main
 
-COMMANDS = ("check", "similarity", "evolve", "compare", "stability")
+COMMANDS = ("check", "similarity", "evolve", "compare", "stability", "steady", "fill")
 CI_EXAMPLES = int(os.environ.get("HYPOTHESIS_CLI_EXAMPLES", "4"))
 SLOW_EXAMPLES = 500
 SLOW_SEED = 20261217
@@ -118,7 +120,9 @@ def _toml(value):
 
 def _write(tables, path):
     lines = []
-    for name in ("silo", "material", "grid", "evolution"):
+    for name in ("silo", "material", "grid", "evolution", "boundary"):
+        if name not in tables:
+            continue
         lines.append(f"[{name}]")
         lines += [f"{k} = {_toml(v)}" for k, v in tables[name].items()]
     for term in tables["source"]:
@@ -127,13 +131,17 @@ def _write(tables, path):
     path.write_text("\n".join(lines) + "\n")
 
 
-def _argv(command, case, directory):
+def _argv(command, case, directory, height):
     if command == "similarity":
         return ["similarity", case, "--json", "--out", directory / "sim.npz"], {"case.toml", "sim.npz"}
     if command == "evolve":
         return ["evolve", case, "--json", "--out", directory / "run.npz"], {"case.toml", "run.npz"}
     if command == "stability":
         return ["stability", case, "--json", "--modes", "2"], {"case.toml"}
+    if command == "steady":
+        return ["steady", case, "--json", "--out", directory / "steady.npz"], {"case.toml", "steady.npz"}
+    if command == "fill":
+        return ["fill", case, "--json", "--height", repr(10 * height)], {"case.toml"}
     return [command, case, "--json"], {"case.toml"}
 
 
@@ -148,19 +156,26 @@ def _finite_numbers(value):
 def _contract(command, tables, tmp_path_factory, capfd):
     directory = tmp_path_factory.mktemp(command)
     case = directory / "case.toml"
+    if command == "steady":  # a silo with an open edge tends to a steady state: open all of it
+        tables = {**tables, "boundary": {"open": ["all"]}}
     _write(tables, case)
-    argv, allowed_files = _argv(command, case, directory)
+    argv, allowed_files = _argv(command, case, directory, tables["grid"]["h"])
     cwd = os.getcwd()
     os.chdir(directory)
+    if os.environ.get("HYPOTHESIS_CLI_LOG"):  # the case before it runs: a hang names its case
+        with open(os.environ["HYPOTHESIS_CLI_LOG"] + ".running", "w") as log:
+            log.write(f"{command} {json.dumps(tables)}\n")
+    started = time.perf_counter()
     try:
         status = main([str(a) for a in argv])
     finally:
         os.chdir(cwd)
+    elapsed = time.perf_counter() - started
     out, err = capfd.readouterr()
     context = f"{command} on {case.read_text()!r}: status {status}, stderr {err!r}"
-    if os.environ.get("HYPOTHESIS_CLI_LOG"):  # one line per example run: command, status
+    if os.environ.get("HYPOTHESIS_CLI_LOG"):  # one line per example run: command, status, seconds, case
         with open(os.environ["HYPOTHESIS_CLI_LOG"], "a") as log:
-            log.write(f"{command} {status}\n")
+            log.write(f"{command} {status} {elapsed:.2f} {json.dumps(tables)}\n")
     assert status in ALLOWED, context
     assert len(err.strip().splitlines()) <= 1, context
     if out.strip():
@@ -170,7 +185,7 @@ def _contract(command, tables, tmp_path_factory, capfd):
     left = {p.name for p in directory.iterdir()}
     assert left <= allowed_files, f"left behind: {sorted(left - allowed_files)}; {context}"
     if status != 0:
-        assert summary is None or command == "evolve", context
+        assert summary is None or command in ("evolve", "steady"), context  # their summaries say how far they got
         return
     assert summary is not None, context
     if command == "check":

@@ -171,6 +171,12 @@ def geodesic_distance(silo, h):
     beyond = ~inside & (d_open <= d_wall) & (d_open <= PAD * h)
     phi = np.where(inside, d_open, -d_open).reshape(X.shape)
     masked = (~inside & ~beyond).reshape(X.shape)
+    if not (inside.any() and beyond.any()):  # no zero level set for the fast marching to start from
+        raise CaseError(
+            "grid.h",
+            f"the lattice of spacing h = {h:g} has no node inside the silo or none beyond its open parts "
+            "(the silo is narrower than h): refine grid.h",
+        )
     d = skfmm.distance(np.ma.MaskedArray(phi, masked), dx=h, order=2)
     unreached = np.ma.getmaskarray(d)
     values = np.asarray(d.filled(np.nan))
