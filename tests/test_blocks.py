@@ -117,10 +117,15 @@ def test_a_block_ends_at_the_first_step_past_a_horizon():
     assert rest and all(n == 1 for _, n, _ in rest) and run.t == 1.0
 
 
-def test_a_blow_up_inside_a_block_is_reported_by_the_loop_with_the_last_good_state():
-    """A source of 1e300: the block stops before the failing step, the loop repeats it and raises
-    the error of the per-step run, with the same last good state."""
-    case = _interval([sh.Box([0.45], [0.55], 1e300)], h=0.05)
+def test_a_blow_up_inside_a_block_is_reported_by_the_loop_with_the_last_good_state(monkeypatch):
+    """A time step that collapses (the threshold raised to 3 times the run's step scale, so the first
+    step fails, as a source of 1e300 did before its own step scale was taken: it is now refused
+    without max_steps, tests/test_extremes.py): the block stops before the failing step, the loop
+    repeats it and raises the error of the per-step run, with the same last good state."""
+    from siloheap.evolution import control
+
+    monkeypatch.setattr(control, "DT_MIN_RTOL", 3.0)
+    case = _interval([sh.Box([0.45], [0.55], 1.0)], h=0.05)
     errors = []
     for trackers in ([], [EveryStep()]):
         with pytest.raises(sh.EvolutionError) as info:

@@ -193,9 +193,17 @@ def test_compare_2d_json(write_case, capsys):
     assert "U_fe" not in result  # no exact solution on a square
 
 
-def test_numerical_failure_exits_1_and_keeps_the_state(write_case, tmp_path, capsys):
-    """An absurd intensity blows the layers up: a one-line message, exit code 1, the state on disk."""
-    case = write_case(TABLE_CASE.replace("intensity = 0.1", "intensity = 1e300"))
+def test_numerical_failure_exits_1_and_keeps_the_state(write_case, tmp_path, capsys, monkeypatch):
+    """A time step that collapses: a one-line message, exit code 1, the state on disk.
+
+    The collapse threshold is raised to the first step itself. (An intensity of 1e300 used to
+    end so, its first step judged a collapse against a unit pour's; it is now refused up front
+    without max_steps, and runs with it: tests/test_extremes.py.)
+    """
+    from siloheap.evolution import control
+
+    monkeypatch.setattr(control, "DT_MIN_RTOL", 10.0)
+    case = write_case(TABLE_CASE)
     state = tmp_path / "state.npz"
     code, out, err = _run(capsys, "evolve", case, "--checkpoint", state)
     assert code == 1 and out == ""
