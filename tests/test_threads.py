@@ -260,6 +260,7 @@ def test_the_sparse_solvers_run_blas_on_one_thread(solver, monkeypatch):
         else:
             square = sh.Case(silo=sh.Rectangle((1.0, 1.0)), source=[sh.Ball([0.5, 0.5], 0.2, 1.0)], h=0.125)
             monkeypatch.setattr(eigen.spla, "eigs", _recording(eigen.spla.eigs, seen))
+            monkeypatch.setattr(eigen, "DENSE_SIZE", 16)  # its 162 unknowns by ARPACK's windows, not LAPACK
             stability.stability(square, modes=1, frequencies=[0.0])
         after = _blas_threads()
     assert 2 in before and after == before
