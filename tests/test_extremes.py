@@ -8,6 +8,7 @@ a scaled polygon is the scaled mesh (exactly), and covers the polygon's own area
 """
 
 import ctypes
+import json
 import os
 import subprocess
 import sys
@@ -19,6 +20,8 @@ import siloheap as sh
 from siloheap.discretisations import mesh as meshing
 from siloheap.problem import validate
 from siloheap.results import write_atomic
+
+from .conftest import TABLE_CASE
 
 
 def _cli(*args, cwd=None):
@@ -413,6 +416,44 @@ def test_a_degenerate_spectrum_is_solved_densely_on_the_projectors_range():
     lam, vec, info = eigen.rightmost_eigenvalues(sp.csr_matrix((10, 10)), 2, null=(ones, ones))
     assert info["dense"] and len(lam) == 2 and np.all(lam == 0)
     np.testing.assert_allclose(ones @ vec, 0, atol=1e-13)
+
+
+@pytest.mark.parametrize(
+    "growth, verdict", [(1e-3, "unstable"), (-1e-3, "stable"), (1e-16, "marginal"), (-1e-16, "marginal")]
+)
+def test_a_growth_rate_below_the_solvers_resolution_has_no_sign(growth, verdict):
+    """J = diag(g, −1, −2, …) on 300 unknowns (ARPACK's windows), ‖J‖₁ = 299: its rightmost eigenvalue
+    is g exactly. A g of 1e-16 is below SIGMA_RESOLUTION · ‖J‖₁ ≈ 3e-8, where the computed sign is
+    round-off: the verdict is "marginal", not "unstable"; ±1e-3 is far above it and keeps its sign."""
+    import scipy.sparse as sp
+
+    from siloheap import eigen
+
+    J = sp.diags(np.concatenate([[growth], -np.arange(1.0, 300.0)])).tocsr()
+    lam, _, info = eigen.rightmost_eigenvalues(J, 1)
+    assert lam[0].real == pytest.approx(growth, abs=1e-12) and info["norm"] == 299.0
+    assert eigen.sign_resolution(info) == pytest.approx(eigen.SIGMA_RESOLUTION * 299.0)
+    assert eigen.growth_verdict(lam[0].real, info) == verdict
+
+
+def test_a_rain_too_weak_for_the_solver_to_sign_its_growth_is_not_called_unstable(write_case, capsys):
+    """A uniform rain of 1e-27 on a closed interval: U = 0, and the slow modes decay at σ ≈ −βVk²
+    ≈ −1e-27 (V ∝ the intensity), some 10¹⁶ below ‖J‖₁ — the computed σ is round-off of either sign.
+    ``stability`` says "marginal" with the resolution, not "unstable"; the table's box (ordinary
+    intensities) keeps its verdict "stable" with |σ| far above its resolution."""
+    weak = write_case(
+        '[silo]\nshape = "interval"\nlength = 1.0\n[[source]]\nkind = "uniform"\nintensity = 1e-27\n'
+        "[grid]\nh = 0.1\n[evolution]\nmax_steps = 20000\n"
+    )
+    from siloheap.interfaces.cli import main
+
+    assert main(["stability", str(weak), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["verdict"] == "marginal" and abs(data["sigma"]) <= data["resolution"]
+    box = write_case(TABLE_CASE, "box.toml")
+    assert main(["stability", str(box), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["verdict"] == "stable" and data["sigma"] < -1e3 * data["resolution"]
 
 
 def test_more_modes_than_unknowns_are_refused():

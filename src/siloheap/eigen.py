@@ -45,7 +45,10 @@ __all__ = [
     "ARPACK_MAXITER",
     "SAME_RTOL",
     "DENSE_SIZE",
+    "SIGMA_RESOLUTION",
     "rightmost_eigenvalues",
+    "sign_resolution",
+    "growth_verdict",
 ]
 
 #: Shift-invert: the shifts s_k = SHIFT_REAL + iω_k lie on a vertical line near the
@@ -277,8 +280,33 @@ def rightmost_eigenvalues(
     res = [
         np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
     ]
-    info["residual"] = float(max(res)) if res else 0.0
+    info["residual"], info["norm"] = (float(max(res)) if res else 0.0), float(norm)
     return lam, vec, info
+
+
+#: A growth rate whose modulus is below this fraction of ‖J‖₁ (or of the eigenpairs' relative
+#: residual, where that is larger) has no sign the eigen-solver can tell: an eigenvalue is computed
+#: to about ε‖J‖ times its condition, and 1e-10 leaves a condition of 10⁶ (the Jacobians of
+#: ordinary cases have ‖J‖₁ ≈ 4βV/h², so ordinary |σ| ≥ 1e-3 are resolved with room to spare;
+#: a uniform rain of 1e-27 on a closed silo, whose slow modes have σ ≈ −βVk² ≈ −1e-27, is not).
+SIGMA_RESOLUTION = 1e-10
+
+
+def sign_resolution(info):
+    """The |σ| below which the sign of a computed growth rate is round-off.
+
+    Parameters
+    ----------
+    info : dict
+        As returned by :func:`rightmost_eigenvalues` (its ``norm`` ‖J‖₁ and ``residual``).
+    """
+    return max(SIGMA_RESOLUTION, info.get("residual", 0.0)) * info.get("norm", 1.0)
+
+
+def growth_verdict(sigma, info):
+    """``"unstable"`` where σ is above the sign's resolution, ``"stable"`` below minus it, else ``"marginal"``."""
+    resolution = sign_resolution(info)
+    return "unstable" if sigma > resolution else "stable" if sigma < -resolution else "marginal"
 
 
 def _dense_rightmost(J, modes, null, subspace):
@@ -312,5 +340,5 @@ def _dense_rightmost(J, modes, null, subspace):
         np.linalg.norm(J @ vec[:, k] - lam[k] * vec[:, k]) / (norm * np.linalg.norm(vec[:, k])) for k in range(len(lam))
     ]
     info = {"shifts": [], "radii": [], "solves": 0, "factorise_s": 0.0, "arnoldi_s": 0.0, "dense": True}
-    info["residual"] = float(max(res)) if res else 0.0
+    info["residual"], info["norm"] = (float(max(res)) if res else 0.0), float(norm)
     return lam, vec, info

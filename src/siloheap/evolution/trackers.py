@@ -257,7 +257,7 @@ class StabilityCheck(Tracker):
         if linear is None:
             self.summary = {"checked": False, "reason": "not checked here: use siloheap stability"}
             return None
-        from ..eigen import SHIFT_REAL, rightmost_eigenvalues
+        from ..eigen import SHIFT_REAL, growth_verdict, rightmost_eigenvalues, sign_resolution
 
         stepper = evolution.stepper
         u, v = stepper.to_nodes(state.u), stepper.to_nodes(state.v)
@@ -268,10 +268,11 @@ class StabilityCheck(Tracker):
         # from one window, −0.0075 at ω = 5.08 from the scan; 3–6 windows, 1.3–10 s on a
         # busy machine for 1352–3922 unknowns, where one window took 0.3–1.9 s).
         J = linear.jacobian(np.concatenate([U, V]))
-        lam, _, _ = rightmost_eigenvalues(J, 1, null=linear.null_vectors(), shift=SHIFT_REAL)
+        lam, _, info = rightmost_eigenvalues(J, 1, null=linear.null_vectors(), shift=SHIFT_REAL)
         sigma, omega = float(lam[0].real), float(abs(lam[0].imag))
-        self.summary = {"checked": True, "sigma": sigma, "omega": omega}
-        if sigma > 0:
+        # A σ within the eigen-solver's resolution of 0 is no verdict of growth (eigen.SIGMA_RESOLUTION).
+        self.summary = {"checked": True, "sigma": sigma, "omega": omega, "resolution": sign_resolution(info)}
+        if growth_verdict(sigma, info) == "unstable":
             state.converged = False
             period = 2 * np.pi / omega if omega > 0 else None
             self.measured = {"growth": sigma, "period": period, "source": "eigenvalue"}

@@ -368,7 +368,9 @@ def cmd_stability(args):
     if args.json:
         print(to_json(summary))
         return EXIT_OK
-    verdict = "unstable" if result.sigma > 0 else "stable"
+    verdict = summary["verdict"]
+    if verdict == "marginal":
+        verdict = f"marginal (|sigma| is below the eigen-solver's resolution {summary['resolution']:.2g})"
     scheme = ", second-order scheme" if scheme_order(case) == 2 else ""
     print(f"stability of the similarity state of {args.case} (c = {result.c:.6g}, h = {result.h:g}{scheme}): {verdict}")
     print(f"  {'sigma':>12} {'omega':>12}")

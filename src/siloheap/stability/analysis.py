@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from ..eigen import SHIFT_REAL, rightmost_eigenvalues
+from ..eigen import SHIFT_REAL, growth_verdict, rightmost_eigenvalues, sign_resolution
 from ..threads import with_serial_blas
 from .state import similarity_state
 
@@ -104,6 +104,8 @@ class StabilityResult:
             "timings": {k: float(v) for k, v in self.timings.items()},
             "shifts": [[float(np.real(z)), float(np.imag(z))] for z in self.info.get("shifts", [])],
             "residual": float(self.info.get("residual", np.nan)),
+            "resolution": float(sign_resolution(self.info)),
+            "verdict": growth_verdict(self.sigma, self.info),
         }
 
 

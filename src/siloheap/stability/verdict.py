@@ -92,7 +92,7 @@ def run_verdict(case, result):
     meta = result.meta or {}
     check = meta.get("stability") or {}
     if check.get("checked"):
-        return {"checked": True, "source": "jacobian", "stable": check["sigma"] <= 0, **check}
+        return {"checked": True, "source": "jacobian", "stable": check["sigma"] <= check.get("resolution", 0.0), **check}
     if meta.get("discretisation") == "mesh":
         reason = "no continuum operator for this silo or source, and the mesh scheme has no Jacobian"
     elif len(result.points) > STABILITY_CHECK_MAX_NODES:
@@ -116,7 +116,9 @@ def statement(verdict, converged):
             f"{head} continuum similarity state is unstable from order {order}"
             + (": the scheme's damping held it; refine or run with --unsettled statistics" if converged else "")
         )
-    sigma = verdict.get("sigma")
-    return f"the discrete Jacobian's rightmost eigenvalue has sigma = {sigma:.3g}" + (
-        " (stable)" if sigma is not None and sigma <= 0 else " (unstable)"
-    )
+    sigma, resolution = verdict.get("sigma"), verdict.get("resolution", 0.0)
+    if abs(sigma) <= resolution:
+        kind = f" (marginal: |sigma| is below the eigen-solver's resolution {resolution:.2g})"
+    else:
+        kind = " (stable)" if sigma < 0 else " (unstable)"
+    return f"the discrete Jacobian's rightmost eigenvalue has sigma = {sigma:.3g}" + kind
