@@ -8,20 +8,23 @@ paper's Table 1 case in 1D (f = 0.1 on [0.45, 0.55]). For each scheme (the first
 at tol = 1e-5, on grids h = 1/10, 1/20, 1/40, … until its stopped state is within the target
 of the reference — the true finite elements on a fine mesh (square), the exact solution (1D)
 — in max norm of U (min U = 0); the wall time of that run, its h, its steps and stopping
-time are printed, and the ratio first/second of the wall times. The compiled kernels are
-compiled before the clock starts. Expected run time: a few minutes (the square's reference
+time are printed, and the ratio first/second of the wall times (the runs' automatic stability
+check at the stop switched off unless ``--with-check``: it is an analysis of the stopped state,
+not the scheme's cost). The compiled kernels are compiled before the clock starts. Expected run time: a few minutes (the square's reference
 takes most of it).
 
 Every figure is measured in this run, on this machine; run it on a quiet machine.
 """
 
 import argparse
+import functools
 import time
 
 import numpy as np
 
 import siloheap as sh
 from siloheap.analyses.compare import fe_at_points
+from siloheap.evolution import loop, trackers
 from siloheap.solutions.exact import exact_at
 
 SCHEMES = ("conservative", "second")
@@ -45,6 +48,17 @@ def error(run, reference):
     u = np.asarray(run.profile, dtype=float)
     U = reference(run.points)
     return float(np.abs((u - u.min()) - (U - np.nanmin(U))).max())
+
+
+def without_check():
+    """The loop's stability check at the stop switched off: the scheme's own time is what is compared.
+
+    (The check linearises the stopped state on grids of up to STABILITY_CHECK_MAX_NODES nodes and
+    scans the eigen-solver's windows: on the square at h = 0.025 about 1 s for the first-order
+    Jacobian and 20 s for the second-order one, whose stencil is wider and whose windows reach
+    higher frequencies; `--with-check` includes it.)
+    """
+    loop.StabilityCheck = functools.partial(trackers.StabilityCheck, max_nodes=0)
 
 
 def to_accuracy(make_case, spacings, scheme, reference, target):
@@ -78,7 +92,11 @@ def main():
     parser.add_argument("--target", type=float, default=1e-3, help="‖U − u‖∞ to reach (default 1e-3)")
     parser.add_argument("--target-1d", type=float, default=1e-5, help="the same in 1D (default 1e-5)")
     parser.add_argument("--fine", type=float, default=0.005, help="the reference mesh's h (default 0.005)")
+    parser.add_argument("--with-check", action="store_true", help="time the stop's stability check too")
     args = parser.parse_args()
+    if not args.with_check:
+        without_check()
+    print("the runs' stability check at the stop is " + ("timed with them" if args.with_check else "switched off"))
     for scheme in SCHEMES:  # compile before timing
         sh.evolve(square(0.25, scheme))
         sh.evolve(interval(0.1, scheme))

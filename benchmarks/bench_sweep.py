@@ -13,8 +13,9 @@ point, the wall times and the ratios LocalCluster /
 serial (the target on 2 cores: ≤ 0.6), and the warm-up W of a fresh process (its first
 point less its second: the imports and the first solve's setup, paid once by the serial run
 and once by every worker side by side), with the ratio it allows, (W + Nt/p)/(W + Nt) for
-N points of t seconds on p workers (docs/sweeps.md). Run it on a quiet machine: the ratio
-is the machine's, not the package's, when other processes hold the cores. Expected run
+N points of t seconds on p workers (docs/sweeps.md), and the machine's own ceiling: the
+same points dealt to p plain processes side by side, no Dask, against one process. Run it on
+a quiet machine: the ratio is the machine's, not the package's, when other processes hold the cores. Expected run
 time: about 2 × points × the time of one point, two clusters' starts, and three points
 more for W.
 """
@@ -60,6 +61,30 @@ for _ in range(2):
     times.append(time.perf_counter() - clock)
 print(json.dumps(times))
 """
+
+
+#: The same points without Dask: one plain process runs the points it is given, one after another.
+PLAIN = """
+import json, sys
+from siloheap.analyses.sweep import run_point
+for data in json.loads(sys.argv[1]):
+    run_point((0,), data, "similarity", {}, ["c"])
+"""
+
+
+def plain_processes(sweep, processes):
+    """Wall time of the sweep's points dealt round-robin to ``processes`` plain processes run side by side."""
+    from siloheap.analyses.sweep import WORKER_ENV
+
+    cases = [sweep.case_at(index) for index in sweep.indices()]
+    clock = time.perf_counter()
+    running = [
+        subprocess.Popen([sys.executable, "-c", PLAIN, json.dumps(cases[k::processes])], env={**os.environ, **WORKER_ENV})
+        for k in range(processes)
+    ]
+    if any(process.wait() for process in running):
+        raise RuntimeError("a plain process failed")
+    return time.perf_counter() - clock
 
 
 def warm_up(sweep):
@@ -108,6 +133,7 @@ def main(argv=None):
     finally:
         shutil.rmtree(work, ignore_errors=True)
     first, second = warm_up(sweep)
+    alone, side_by_side = plain_processes(sweep, 1), plain_processes(sweep, workers)
     per_point = serial / args.points
     print(f"{args.points} points, h = {args.h:g}, {summary.workers} worker processes of one thread")
     print(f"  serial                      {serial:8.2f} s   ({per_point:.2f} s per point, its fixed costs included)")
@@ -122,6 +148,8 @@ def main(argv=None):
     print(f"  a point in a warm process {t:.2f} s; the warm-up of a fresh process {w:.2f} s"
           f" (its first point {first:.2f} s)")  # fmt: skip
     print(f"  the ratio that warm-up allows without the start, (W + Nt/p)/(W + Nt): {bound:.3f}")
+    print(f"  the machine's own ceiling: the points in {workers} plain processes side by side (no Dask) "
+          f"{side_by_side:.2f} s against {alone:.2f} s in one: {side_by_side / alone:.3f}")  # fmt: skip
     if second < 1.0:
         print("  (points under 1 s: take a smaller --h for the issue's figure)")
 

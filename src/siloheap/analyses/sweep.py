@@ -78,6 +78,10 @@ MESSAGE_CHARS = 300
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 #: Tasks a LocalCluster's scheduler sends a worker per thread (local_cluster).
 WORKER_SATURATION = 1.0
+#: A LocalCluster's workers run without Dask's statistical profiler, which samples the running
+#: thread's stack every 10 ms for the dashboard (no dashboard is served): on a machine whose
+#: cores all compute, its wake-ups and the GIL it takes come out of the points' time.
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 #: What a sweep needs installed (the ``sweep`` extra).
 ENGINES = ("dask", "distributed", "xarray", "zarr")
 #: The attribute of the store holding the sweep it was made for.
@@ -239,7 +243,7 @@ def local_cluster(workers=None):
     from ..threads import available_cores
 
     n = available_cores() if workers is None else int(workers)
-    with dask.config.set({"distributed.scheduler.worker-saturation": WORKER_SATURATION}):
+    with dask.config.set({"distributed.scheduler.worker-saturation": WORKER_SATURATION, **WORKER_CONFIG}):
         return LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env=dict(WORKER_ENV)
         )
