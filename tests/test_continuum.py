@@ -152,16 +152,24 @@ def test_cli_reports_the_continuum_modes(write_case, capsys):
 def test_spectral_elements_reproduce_the_independent_wall_branch():
     """An independent code (Chebyshev spectral elements in r, checked by shooting; issue 22)
     gives at c = 0.09 σ(18) = 0.00041, σ(20) = 0.01347, σ(30) = 0.07468, σ(40) = 0.13029,
-    σ(200) = 0.733; the wall wave's frequency is √(βc)·m/R."""
-    result = continuum_stability(cylinder(), orders=(18, 20, 30, 40, 200))
+    σ(200) = 0.733 (order 200 alone takes about 40 s: the slow test below); the wall wave's
+    frequency is √(βc)·m/R."""
+    result = continuum_stability(cylinder(), orders=(18, 20, 30, 40))
     assert result.method == "spectral"
     sigma = {row.order: row for row in result.rows}
     for m, expected in ((18, 0.00041), (20, 0.01347), (30, 0.07468), (40, 0.13029)):
         assert sigma[m].sigma == pytest.approx(expected, abs=1e-5), m
         assert np.ptp(sigma[m].sigmas) < 1e-6  # the three resolutions agree
-    assert sigma[200].sigma == pytest.approx(0.733, abs=1e-3)
     assert sigma[40].omega == pytest.approx(np.sqrt(0.09) * 40, rel=0.1)
-    assert result.unstable_orders == [18, 20, 30, 40, 200]
+    assert result.unstable_orders == [18, 20, 30, 40]
+
+
+@pytest.mark.slow
+def test_spectral_elements_reproduce_the_independent_code_at_order_200():
+    """The independent code's σ(200) = 0.733 at c = 0.09 (the wall waves keep growing with the order)."""
+    result = continuum_stability(cylinder(), orders=(200,))
+    assert result.rows[0].sigma == pytest.approx(0.733, abs=1e-3)
+    assert result.unstable_orders == [200]
 
 
 def test_spectral_elements_find_the_cluster_the_cells_damp():
