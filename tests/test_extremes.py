@@ -611,6 +611,21 @@ def test_an_unbounded_run_at_a_huge_intensity_is_refused_up_front(capsys, write_
     assert _main(capsys, "check", write_case(text.format("1e8") + "[evolution]\nmax_steps = 10\n"))[0] == 0
 
 
+def test_compare_refuses_a_huge_intensity_before_its_finite_element_solves(capsys, write_case, monkeypatch):
+    """compare builds its evolution first, so the pour-rate bound (intensity 1e8: βc/(γ²αL) = 2e7)
+    refuses the case before the similarity solves run (they would take their time and be thrown away)."""
+    from siloheap.solutions import solve
+
+    def never(*args, **kwargs):
+        raise AssertionError("the finite elements were solved before the case was refused")
+
+    monkeypatch.setattr(solve, "similarity", never)
+    text = ('[silo]\nshape = "interval"\nlength = 1.0\n[grid]\nh = 0.05\n[[source]]\nkind = "box"\n'
+            'lower = [0.4]\nupper = [0.6]\nintensity = 1e8\n')  # fmt: skip
+    status, err = _main(capsys, "compare", write_case(text))
+    assert status == 2 and err.startswith("siloheap: error: source:") and "2e+07" in err, err
+
+
 def test_a_rolling_layer_below_the_slopes_round_off_is_refused_naming_beta(capsys, write_case):
     """β = 1e-9 on an interval of 1e9 (β/(γL) = 1e-18): similarity, stability, compare and check exit 2.
 

@@ -107,16 +107,21 @@ def compare_runs(case, evolution=None, solver="auto"):
         ``U_paper_vs_fe``, ``V_paper_vs_fe``, with the exchange residuals (max, relative
         to c) of both (docs/outputs.md).
     """
-    from ..evolution.loop import evolve
+    from ..evolution.loop import Evolution
     from ..solutions.solve import similarity
 
+    # The evolution is built first: its discretisation and its up-front checks (the pour's rate
+    # against the exchange's) refuse a case before the finite elements are solved.
+    clock = time.perf_counter()
+    run = Evolution(case) if evolution is None else None
+    t_build = time.perf_counter() - clock
     clock = time.perf_counter()
     fe = similarity(case, "fe", solver=solver)
     t_fe = time.perf_counter() - clock
     paper = similarity(case, "paper", solver=solver)
     clock = time.perf_counter()
-    fd = evolve(case) if evolution is None else evolution
-    t_fd = time.perf_counter() - clock
+    fd = run.run() if evolution is None else evolution
+    t_fd = time.perf_counter() - clock + t_build
     U_fe_nodes, V_fe_nodes = fe_at_points(fe, fd.points)
     U_paper_nodes, V_paper_nodes = fe_at_points(paper, fd.points)
     inside = np.isfinite(U_fe_nodes)
