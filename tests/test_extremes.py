@@ -829,3 +829,11 @@ def test_check_takes_a_small_moving_inlet_that_evolve_takes(tmp_path, write_case
     case = write_case('[silo]\nshape = "rectangle"\nsize = [1, 1]\n[[source]]\nkind = "ball"\nradius = 1e-6\n'
                       'intensity = 1.0\npath = [[0, 0.3, 0.3], [5, 0.7, 0.7]]\n[grid]\nh = 0.1\n')  # fmt: skip
     assert _cli("check", case).returncode == 0
+
+
+def test_stability_names_max_steps_when_its_reference_run_stopped_there(capsys, write_case):
+    """The Table 1 box with evolution.max_steps = 10: the reference evolution stops at t ≈ 0.38, far from
+    the similarity state (t ≈ 39), Newton cannot start from it, and the one line (exit 1) says why."""
+    status, err = _main(capsys, "stability", write_case(TABLE_CASE + "[evolution]\nmax_steps = 10\n"))
+    assert status == 1 and len(err.strip().splitlines()) == 1
+    assert "evolution.max_steps = 10" in err, err

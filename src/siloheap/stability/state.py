@@ -215,6 +215,7 @@ def similarity_state(
     c_ref = mean_intensity(ref)
     timings = {"evolution": 0.0, "coarse": 0.0, "newton": 0.0}
     evolution_t = np.nan
+    stopped = None  # why the reference evolution ended, where it is worth a word in an error
     result = None
     if newton and start is None and semi.n > max_nodes:
         coarse_h = _coarse_spacing(semi.grid)
@@ -242,6 +243,8 @@ def similarity_state(
         run = _ReferenceEvolution(ref_case, options).run()
         timings["evolution"] = time.perf_counter() - t0
         evolution_t = float(run.t)
+        if run.meta["stop"] == "max_steps":
+            stopped = f"at evolution.max_steps = {run.steps}, short of the similarity state"
         U, V = np.asarray(run.u, float), np.asarray(run.v, float)
         iterations = 0
         t0 = time.perf_counter()
@@ -255,7 +258,7 @@ def similarity_state(
     if newton and not iterations_converged(ref, U, V, c_ref):
         raise RuntimeError(
             f"Newton's method for the similarity state did not converge on the grid h = {semi.h:g} "
-            f"(reference evolution stopped at t = {evolution_t:.4g})"
+            f"(reference evolution stopped at t = {evolution_t:.4g}{', ' + stopped if stopped else ''})"
         )
     V = V * (c / c_ref)
     x = np.concatenate([U, V])
