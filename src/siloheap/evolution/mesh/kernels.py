@@ -92,6 +92,7 @@ __all__ = [
     "STATS",
     "N_STATS",
     "slope_numpy",
+    "sector_slope",
     "step_numpy",
     "numba_step",
     "step",
@@ -196,17 +197,30 @@ def slope_numpy(u, arrays):
     u : ndarray, shape (n,)
     arrays : DualArrays
     """
-    ptr, node, inv_len = arrays.slot_ptr, arrays.slot_node, arrays.slot_inv_length
+    owner = _slot_owner(arrays.slot_ptr)
+    down = (u[owner] - u[arrays.slot_node]) * arrays.slot_inv_length  # downhill slope along each slot
+    return sector_slope(down, owner, arrays)
+
+
+def sector_slope(down, owner, arrays):
+    """|Du| at each node from the downhill slopes along its slots: the sector formula, shape (n,).
+
+    Parameters
+    ----------
+    down : ndarray, shape (slots,)
+        The downhill slope along each slot (first order: (u_i − u_j)/|x_i − x_j|).
+    owner : ndarray of int, shape (slots,)
+        The node each slot belongs to, grouped by node.
+    arrays : DualArrays
+    """
     cosine, partner = arrays.slot_cosine, arrays.slot_partner
-    owner = _slot_owner(ptr)
-    down = (u[owner] - u[node]) * inv_len  # downhill slope along each slot
     sector = np.flatnonzero(partner >= 0)
     dj, dk, c = down[sector], down[partner[sector]], cosine[sector]
     inside = np.minimum(dj - c * dk, dk - c * dj) >= 0
     edge_max = np.maximum(np.maximum(dj, dk), 0.0)
     g2 = np.where(inside, (dj * dj - 2.0 * c * dj * dk + dk * dk) / (1.0 - c * c), edge_max * edge_max)
     # Every node has a sector, and the sectors are grouped by node.
-    first = np.searchsorted(owner[sector], np.arange(len(u)))
+    first = np.searchsorted(owner[sector], np.arange(len(arrays.slot_ptr) - 1))
     return np.sqrt(np.maximum.reduceat(g2, first))
 
 

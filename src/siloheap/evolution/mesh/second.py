@@ -3,7 +3,7 @@ r"""A second-order step on the median-dual cells of a triangulation (numpy refer
 The mesh's first-order step (:mod:`.kernels`) with the grid's second-order changes
 (docs/method.md §5.7) carried to the triangulation:
 
-* **slope**: the sector formula of :func:`.kernels.slope_numpy` on corrected downhill
+* **slope**: the sector formula of :func:`.kernels.sector_slope` on corrected downhill
   slopes. Along a slot i → j of length ℓ and direction t, u_j − u_i = ℓ ∇u_i·t + ½ℓ²κ + O(ℓ³)
   with κ = tᵀH t, so d_j = (u_i − u_j)/ℓ = −∇u_i·t − ½ℓκ + O(ℓ²); the step takes
 
@@ -49,6 +49,7 @@ import scipy.sparse as sp
 
 from .. import update
 from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
+from .kernels import sector_slope
 
 __all__ = ["RING_MIN", "Fits", "fits", "minmod", "slope_second", "transport_second", "second_step"]
 
@@ -130,18 +131,10 @@ def minmod(a, b):
 
 def slope_second(u, arrays, fit):
     """The second-order slope |D₂u| at each node: the sector formula on the corrected slopes, (n,)."""
-    node, inv_len = arrays.slot_node, arrays.slot_inv_length
-    cosine, partner = arrays.slot_cosine, arrays.slot_partner
     owner = fit.owner
-    down = (u[owner] - u[node]) * inv_len
+    down = (u[owner] - u[arrays.slot_node]) * arrays.slot_inv_length
     down = down + 0.5 * fit.length * minmod(fit.kappa_tail @ u, fit.kappa_head @ u)
-    sector = np.flatnonzero(partner >= 0)
-    dj, dk, c = down[sector], down[partner[sector]], cosine[sector]
-    inside = np.minimum(dj - c * dk, dk - c * dj) >= 0
-    edge_max = np.maximum(np.maximum(dj, dk), 0.0)
-    g2 = np.where(inside, (dj * dj - 2.0 * c * dj * dk + dk * dk) / (1.0 - c * c), edge_max * edge_max)
-    first = np.searchsorted(owner[sector], np.arange(len(u)))
-    return np.sqrt(np.maximum.reduceat(g2, first))
+    return sector_slope(down, owner, arrays)
 
 
 def transport_second(u, v, arrays, fit, beta):
