@@ -230,8 +230,7 @@ def place(case, inlets, objective="capacity", height=None, roof_angle=None, min_
     if delta < _reach(term):
         raise CaseError("--min-distance", f"must be at least the inlet's reach {_reach(term):g} (it must stay inside)")
     options = {"objective": objective, "height": height, "roof_angle": roof_angle, "min_distance": delta}
-    lower, upper = case.silo.bounds()
-    extent = float(np.max(np.asarray(upper) - np.asarray(lower)))
+    extent = case.silo.span
     rng = np.random.default_rng(seed)
     layouts = _candidates(case, inlets, starts * CANDIDATES_PER_START, delta, rng)
     with _Mapper(scheduler, workers) as mapper:

@@ -396,8 +396,7 @@ def _triangle_mesh(silo, h):
     holes = silo.hole_points()
     if len(holes):
         geometry["holes"] = holes
-    lower, upper = silo.bounds()
-    size = float(np.max(upper - lower))
+    size = silo.span
     scale = 1.0 if UNSCALED_SIZES[0] <= size <= UNSCALED_SIZES[1] else 2.0 ** math.floor(math.log2(size))
     if scale != 1.0:
         geometry["vertices"] = geometry["vertices"] / scale

@@ -89,14 +89,8 @@ def make_stepper(case, options):
     stepper = chosen(case, options)
     from ..problem.validate import check_time_scales
 
-    check_time_scales(case.material, stepper.mass_rate(0.0) / stepper.area, _size(case.silo), options.max_steps)
+    check_time_scales(case.material, stepper.mass_rate(0.0) / stepper.area, case.silo.span, options.max_steps)
     return stepper
-
-
-def _size(silo):
-    """The silo's diameter: its bounding box's longest side."""
-    lower, upper = silo.bounds()
-    return float(np.max(np.asarray(upper) - np.asarray(lower)))
 
 
 def _step_scale(case, options, stepper):
@@ -109,7 +103,7 @@ def _step_scale(case, options, stepper):
     """
     c = stepper.mass_rate(0.0) / stepper.area
     m = case.material
-    fast = c * _size(case.silo) / (m.alpha**2 * m.beta * case.h) if c > 0 else 0.0
+    fast = c * case.silo.span / (m.alpha**2 * m.beta * case.h) if c > 0 else 0.0
     return options.safety / (stepper.first_rate * max(1.0, fast)) if math.isfinite(fast) else None
 
 

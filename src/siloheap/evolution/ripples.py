@@ -130,8 +130,7 @@ class RipplingStatistics(Tracker):
         stepper = evolution.stepper
         self.measuring = True
         self.c = stepper.mass_rate(state.t) / stepper.area
-        lower, upper = evolution.case.silo.bounds()
-        tau = relaxation_time(evolution.material, self.c, float(np.max(upper - lower)))
+        tau = relaxation_time(evolution.material, self.c, evolution.case.silo.span)
         period = (self.trigger or {}).get("period")
         self.period = float(period) if period and period > 0 else tau
         self.window = max(WINDOW_PERIODS * self.period, tau)

@@ -163,8 +163,7 @@ class SimilarityStop(Tracker):
     def initialize(self, evolution, state):
         stepper = evolution.stepper
         self.c = stepper.mass_rate(state.t) / stepper.area
-        lower, upper = evolution.case.silo.bounds()
-        self.hold_time = self.hold * relaxation_time(evolution.material, self.c, float(np.max(upper - lower)))
+        self.hold_time = self.hold * relaxation_time(evolution.material, self.c, evolution.case.silo.span)
         return "similarity" if state.converged else None
 
     def handle(self, evolution, state):
@@ -314,8 +313,7 @@ class OscillationWatch(Tracker):
     def initialize(self, evolution, state):
         stepper = evolution.stepper
         c = stepper.mass_rate(state.t) / stepper.area
-        lower, upper = evolution.case.silo.bounds()
-        self.tau = relaxation_time(evolution.material, c, float(np.max(upper - lower)))
+        self.tau = relaxation_time(evolution.material, c, evolution.case.silo.span)
         self.window = self.window_times * self.tau
         self.start = None
         self.maxima = []  # (window centre, largest spread in it), the last windows + 1 of them

@@ -357,8 +357,7 @@ def cmd_stability(args):
 
             # Intensities over four decades around the natural scale βL/γ of the critical c*
             # (measured c* = 0.18 βL/γ for the 1D box, 0.13 for the square's central ball).
-            lower, upper = case.silo.bounds()
-            natural = case.material.beta * float(np.max(upper - lower)) / case.material.gamma
+            natural = case.material.beta * case.silo.span / case.material.gamma
             table = scan(case, cs=natural * np.geomspace(1e-3, 10.0, SCAN_POINTS), state=state, report=progress)
     finally:
         progress.close()

@@ -125,8 +125,7 @@ def page_case(tables):
     silo = Silo.from_table(data.get("silo"), "silo")
     if silo.dim != 2:
         raise CaseError("silo.shape", f"the page draws the cross-section of a 2D silo (got {silo.kind!r})")
-    lower, upper = silo.bounds()
-    data["grid"] = {"h": float(np.max(upper - lower)) / CELLS_ACROSS}
+    data["grid"] = {"h": silo.span / CELLS_ACROSS}
     return Case.from_dict(data)
 
 
@@ -426,8 +425,7 @@ def serve(case_path, port=0, height=None, verbose=False, ready=print):
     tables = read_tables(case_path)
     if height is None:
         case = page_case(tables)
-        lower, upper = case.silo.bounds()
-        height = f"{2 * float(np.max(upper - lower)):g}"
+        height = f"{2 * case.silo.span:g}"
     server = make_server(tables, height, port=port, verbose=verbose)
     try:
         ready(f"http://{HOST}:{server.server_address[1]}/")

@@ -76,6 +76,12 @@ class Silo(schema.Table, ABC, family="silo", selector="shape"):
         """
 
     @property
+    def span(self):
+        """The silo's size L in the model's groups: its bounding box's longest side."""
+        lower, upper = self.bounds()
+        return float(np.max(np.asarray(upper, dtype=float) - np.asarray(lower, dtype=float)))
+
+    @property
     @abstractmethod
     def area(self):
         """Measure of Ω (a length in 1D)."""

@@ -287,8 +287,7 @@ def check_exchange_resolved(silo, material, h):
     CaseError
         Naming ``material.beta``, with the group and the bound.
     """
-    lower, upper = silo.bounds()
-    size = float(np.max(np.asarray(upper) - np.asarray(lower)))
+    size = silo.span
     group = float(material.beta) / (float(material.gamma) * size)
     floor = np.finfo(float).eps * (size / h) / EXCHANGE_RTOL
     if not group >= floor:
