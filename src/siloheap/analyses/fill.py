@@ -131,7 +131,7 @@ def _exact_profile(case):
     radius, center = float(silo.radius), np.array(silo.center)
     # A ball's edge, and for a point inlet the edge of the disk of radius h where the touch is
     # judged by U alone (near_point_inlets): both are knots.
-    breaks = [term.radius if term.kind == "ball" else case.h if term.kind == "point" else 0.0 for term in source]
+    breaks = [*source.radial_breakpoints(), *(case.h for term in source if term.singular)]
     r, w, knots = _gauss_panels(radius, breaks)
     U, V, c = similarity_radial(source, radius, center, material, np.concatenate([r, knots]))
     q = len(r)

@@ -63,7 +63,7 @@ def near_point_inlets(case, points):
     if case.dim != 2:
         return near
     for term in case.source:
-        if term.kind == "point":
+        if term.singular:  # a point mass: V ∝ 1/r about it
             near |= np.linalg.norm(points - np.asarray(term.at, dtype=float), axis=1) < case.h
     return near
 
