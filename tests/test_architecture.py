@@ -196,7 +196,7 @@ PACKAGE = Path(sh.__file__).resolve().parent
 
 #: The layers, lowest first (docs/architecture.md). A top-level module not named here is
 #: base-layer plumbing only if listed in BASE.
-BASE = ("version", "errors", "environment", "interrupts", "schema", "threads", "results", "outputs", "eigen")
+BASE = ("version", "errors", "environment", "interrupts", "schema", "threads", "results", "outputs", "eigen", "streams")
 LAYERS = ("base", "problem", "discretisations", "solutions", "evolution", "stability", "analyses", "interfaces")
 
 

@@ -20,6 +20,7 @@ import siloheap as sh
 from siloheap.discretisations import mesh as meshing
 from siloheap.problem import validate
 from siloheap.results import write_atomic
+from siloheap.streams import captured_stdout
 
 from .conftest import TABLE_CASE
 
@@ -143,7 +144,7 @@ def test_tiny_polygon_similarity_is_exit_0_with_valid_json(tmp_path):
 def test_triangle_output_is_kept_off_standard_output(capfd):
     """C-level printf inside the mesher's guard reaches neither fd 1 nor the caller; the text is returned."""
     libc = ctypes.CDLL(None)
-    with meshing._captured_stdout() as said:
+    with captured_stdout() as said:
         libc.printf(b"Triangulation failed (a test message)\n")
     out, _ = capfd.readouterr()
     assert out == ""

@@ -20,17 +20,14 @@ label of the part of the silo's boundary each lies on (:class:`MeshBoundary`);
 Triangle carries the labels as its segment markers.
 """
 
-import contextlib
 import math
-import os
-import sys
-import tempfile
 
 import numpy as np
 
 from ..errors import CaseError
 from ..problem import validate
 from ..problem.boundary import ON_BOUNDARY_RTOL, nearest_part
+from ..streams import captured_stdout
 from .grid import DIVIDE_RTOL, lattice_axes
 
 __all__ = [
@@ -413,7 +410,7 @@ def _triangulate(geometry, switches, h):
     """triangle.triangulate with its C-level output caught; a failure is one CaseError naming ``silo``."""
     import triangle
 
-    with _captured_stdout() as said:
+    with captured_stdout() as said:
         try:
             out = triangle.triangulate(geometry, switches)
         except Exception as exc:  # Triangle's own failure ("Triangulation failed", ...)
@@ -429,43 +426,3 @@ def _triangulate(geometry, switches, h):
     return out
 
 
-def _flush_c_streams():
-    """fflush(NULL): write out the C library's buffered output (a pipe's is flushed only when full)."""
-    import ctypes
-
-    try:
-        ctypes.CDLL(None).fflush(None)
-    except (OSError, AttributeError):
-        pass
-
-
-@contextlib.contextmanager
-def _captured_stdout():
-    """Send the process's file descriptor 1 to a temporary file while the block runs.
-
-    Triangle writes its messages with C's printf, past Python's ``sys.stdout``; standard
-    output is reserved for the command's result (``--json``). Yields a list that holds,
-    once the block has run, the text written.
-    """
-    said = []
-    fd = 1  # C's stdout, whatever sys.stdout is
-    try:
-        saved = os.dup(fd)
-    except OSError:  # descriptor 1 closed: nothing can reach it
-        yield said
-        return
-    with tempfile.TemporaryFile() as sink:
-        if sys.stdout is not None:
-            try:
-                sys.stdout.flush()
-            except (OSError, ValueError):
-                pass
-        os.dup2(sink.fileno(), fd)
-        try:
-            yield said
-        finally:
-            _flush_c_streams()  # printf's buffer, before it can reach the real standard output
-            os.dup2(saved, fd)
-            os.close(saved)
-            sink.seek(0)
-            said.append(sink.read().decode("utf-8", "replace"))

@@ -638,7 +638,7 @@ def newton_similarity(semi, U, V, rtol=NEWTON_RTOL, max_iter=NEWTON_MAX_ITER):
         max |R − (c, 0)| / c.
     iterations : int
     """
-    from ...discretisations.mesh import _captured_stdout  # C output off standard output, as for Triangle
+    from ...streams import captured_stdout  # C output off standard output, as for Triangle
 
     n = semi.n
     c = mean_intensity(semi)
@@ -662,7 +662,7 @@ def newton_similarity(semi, U, V, rtol=NEWTON_RTOL, max_iter=NEWTON_MAX_ITER):
             # A singular system ends the iteration where it is (spsolve went on with NaN), and
             # SuperLU's BLAS writes "On entry to DGEMV ..." on descriptor 1 while it finds out:
             # kept off the standard output, which holds the result (--json).
-            with _captured_stdout():
+            with captured_stdout():
                 lu = spla.splu(M)
             step = lu.solve(-np.concatenate([F, [0.0]]))
         except RuntimeError:  # "Factor is exactly singular"
