@@ -66,6 +66,9 @@ CASES = {
     "1D max_steps": _interval([sh.Box([0.25], [0.35], 1.0)], max_steps=1234),
     "2D square, paper's slope": _square(31, slope="maxabs"),
     "2D square, two threads": _square(129, threads=2, max_steps=600),
+    "1D second order, to similarity": _interval([sh.Box([0.45], [0.55], 0.1)], h=0.02, scheme="second"),
+    "2D square, second order": _square(21, scheme="second"),
+    "2D square, second order, snapshots": _square(21, scheme="second", snapshots=(0.25, 0.5), t_max=0.5),
 }
 
 
@@ -86,7 +89,7 @@ def test_blocks_give_the_per_step_run_bit_for_bit(name, monkeypatch):
         assert blocks.meta["stop"] == "unstable" and "relaxation_time" in blocks.meta["instability"]
     if "snapshots" in name:
         np.testing.assert_array_equal(blocks.snapshot_u, steps.snapshot_u)
-        np.testing.assert_array_equal(blocks.snapshot_t, [0.5, 1.0, 2.5])
+        np.testing.assert_array_equal(blocks.snapshot_t, case.evolution.snapshots)
 
 
 class AtTime(Tracker):

@@ -51,9 +51,30 @@ def _clip(value, up):
     return min(max(value, 0.0), hi)
 
 
+@numba.njit(inline="always", error_model="numpy")
+def _upwind_face(v_up, v_down, outer, beyond, eps):
+    """The face value of v from its upwind node: v_up − ½W(outer, own) clipped to [0, 2 v_up].
+
+    ``outer`` the difference beyond the upwind node (away from the face; NaN where there is
+    no node beyond it), ``beyond`` the same beyond the downwind node (NaN where none), both
+    oriented as v_up − v_down is; W weighs the outer difference against the face's own
+    (own = v_up − v_down) by their smoothness (:func:`.second.face_values`).
+    """
+    own = v_up - v_down
+    if math.isnan(outer):
+        return _clip(v_up - 0.5 * own, v_up)
+    dd_up = outer - own
+    dd_down = own - beyond if not math.isnan(beyond) else 0.0
+    xc = _smoothness(dd_up, dd_down) + eps
+    return _clip(v_up - 0.5 * _weighted(outer, own, dd_up * dd_up + eps, xc, 0.5), v_up)
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, e, supply, outflow, work):
-    """e, G + f and the outflow-and-erosion rate at the n active nodes (arrays of the node numbering)."""
+    """e, G + f and the outflow-and-erosion rate at the n active nodes (arrays of the node numbering).
+
+    Each face reconstructs v from its upwind node only (the other reconstruction is not used).
+    """
     n = u.shape[0]
     dims = hs.shape[0]
     g2 = work[0]
@@ -64,50 +85,43 @@ def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, be
         supply[k] = f[k]
         outflow[k] = 0.0
     for q in range(dims):
-        h = hs[q]
+        inv_h = 1.0 / hs[q]
+        pq, nq, iq = prev[q], nxt[q], inv[q]
         for k in range(n):
-            d[k] = ((u[nxt[q, k]] - u[k]) - (u[k] - u[prev[q, k]])) / h
+            d[k] = ((u[nq[k]] - u[k]) - (u[k] - u[pq[k]])) * inv_h
         for k in range(n):
-            B[k] = _smoothness(d[k] - d[prev[q, k]], d[nxt[q, k]] - d[k])
+            B[k] = _smoothness(d[k] - d[pq[k]], d[nq[k]] - d[k])
         for k in range(n):
-            m1 = (u[k] - u[prev[q, k]]) / h
-            p1 = (u[nxt[q, k]] - u[k]) / h
-            kp, kn = prev[q, k], nxt[q, k]
-            minus = m1 + 0.5 * _weighted(d[kp], d[k], B[kp], B[k], OUTER)
-            plus = p1 - 0.5 * _weighted(d[k], d[kn], B[k], B[kn], 1.0 - OUTER)
+            kp, kn = pq[k], nq[k]
+            minus = (u[k] - u[kp]) * inv_h + 0.5 * _weighted(d[kp], d[k], B[kp], B[k], OUTER)
+            plus = (u[kn] - u[k]) * inv_h - 0.5 * _weighted(d[k], d[kn], B[k], B[kn], 1.0 - OUTER)
             g = max(max(minus, -plus), 0.0)
             g2[k] += g * g
+        sq = smooth[q]
         for j in range(foff[q], foff[q + 1]):
             a, b = fa[j], fb[j]
             va, vb = v[a], v[b]
-            dm = vb - va
-            eps = (smooth[q] * 0.5 * (va + vb)) ** 2
-            dl = va - v[fal[j]] if fal[j] >= 0 else 0.0
-            dr = v[fbr[j]] - vb if fbr[j] >= 0 else 0.0
-            dda = dm - dl if fal[j] >= 0 else 0.0
-            ddb = dr - dm if fbr[j] >= 0 else 0.0
-            xc = _smoothness(dda, ddb) + eps
-            wl = _weighted(dl, dm, dda * dda + eps, xc, 0.5) if fal[j] >= 0 else dm
-            wr = _weighted(dr, dm, ddb * ddb + eps, xc, 0.5) if fbr[j] >= 0 else dm
-            s = (u[b] - u[a]) / h
-            if s > 0:
-                v_face = _clip(vb - 0.5 * wr, vb)
+            eps = sq * 0.5 * (va + vb)
+            eps = eps * eps
+            left = va - v[fal[j]] if fal[j] >= 0 else math.nan  # beyond a, oriented as va − vb is: −(v_a − v_{a−1})
+            right = v[fbr[j]] - vb if fbr[j] >= 0 else math.nan
+            s = (u[b] - u[a]) * inv_h
+            if s > 0:  # upwind b: v^R = v_b − ½W(v_{b+1} − v_b, v_b − v_a)
                 v_up = vb
-            else:
-                v_face = _clip(va + 0.5 * wl, va)
+                v_face = _upwind_face(vb, va, right, left, eps)
+                to = b
+            else:  # upwind a: v^L = v_a + ½W(v_a − v_{a−1}, v_b − v_a)
                 v_up = va
+                v_face = _upwind_face(va, vb, -left, -right, eps)
+                to = a
             flux = -beta * v_face * s
-            supply[a] -= flux * inv[q, a]
-            supply[b] += flux * inv[q, b]
+            supply[a] -= flux * iq[a]
+            supply[b] += flux * iq[b]
             if v_up > 0:
                 ratio = v_face / v_up
             else:
                 ratio = 2.0 if v_face > 0 else 0.0
-            rate = beta * abs(s) * ratio
-            if s > 0:
-                outflow[b] += rate * inv[q, b]
-            else:
-                outflow[a] += rate * inv[q, a]
+            outflow[to] += beta * abs(s) * ratio * iq[to]
     for k in range(n):
         e[k] = gamma * (alpha - math.sqrt(g2[k]))
         outflow[k] += max(-e[k], 0.0)
@@ -129,10 +143,13 @@ def _stage(
 
 @numba.njit(cache=True, error_model="numpy")
 def _step(
-    u, v, f, index, nx, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt,
+    u, v, f, index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt,
     u_out, v_out, stats, nodes, work,
 ):  # fmt: skip
-    """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics."""
+    """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics.
+
+    ``index`` the active nodes' positions in the flat arrays, ``row`` their grid rows.
+    """
     n = index.shape[0]
     un, vn, fn = nodes[0], nodes[1], nodes[2]
     u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
@@ -158,7 +175,7 @@ def _step(
         v_out[i] = v[i]
     for k in range(n):
         i = index[k]
-        r = i // nx
+        r = row[k]
         du = 0.5 * (un[k] + u2[k]) - un[k]
         v_new = 0.5 * (vn[k] + v2[k])
         u_new = u[i] + du
@@ -210,6 +227,7 @@ class SecondKernel:
         length = box_length(m, inv_ext_x, inv_ext_y)
         dims = len(directions)
         self.index = index.astype(np.int64)
+        self.row = self.index // m.shape[1]
         self.prev = np.empty((dims, n), dtype=np.int64)
         self.next = np.empty((dims, n), dtype=np.int64)
         self.inv = np.empty((dims, n))
@@ -242,16 +260,24 @@ class SecondKernel:
         self.nodes = np.empty((9, n))
         self.work = np.empty((5, n))
 
+    @property
+    def arrays(self):
+        """The step's arrays after the state, in :func:`_step`'s order (what a block of steps takes)."""
+        return (
+            self.index, self.row, self.volume, self.prev, self.next, self.inv, self.hs, self.smooth,
+            self.fa, self.fb, self.fal, self.fbr, self.foff, self.nodes, self.work,
+        )  # fmt: skip
+
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
         alpha, beta, gamma, dt = (float(params[k]) for k in (2, 3, 4, 5))
         flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (u, v, f)]
         if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
             raise ValueError("u_out and v_out must be C-contiguous grid arrays")
         uo, vo = u_out.reshape(-1), v_out.reshape(-1)
+        index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, nodes, work = self.arrays
         _step(
-            flat[0], flat[1], flat[2], self.index, self.shape[1], self.volume, self.prev, self.next, self.inv,
-            self.hs, self.smooth, self.fa, self.fb, self.fal, self.fbr, self.foff, alpha, beta, gamma, dt,
-            uo, vo, stats, self.nodes, self.work,
+            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff,
+            alpha, beta, gamma, dt, uo, vo, stats, nodes, work,
         )  # fmt: skip
 
 

@@ -149,9 +149,10 @@ class GridStepper(Stepper):
         )  # fmt: skip
         self._stats = np.empty((g.shape[0] + 1, N_STATS))
         self._spans = None
-        if self.second:  # one step at a time, on one thread
+        if self.second:  # on one thread, in blocks once the source is constant where compiled
             self.kernel = _second_kernel(g, options.backend, self._inv_ext)
-            self.policy = None
+            if self._compiled(options, 0, 1) and math.isfinite(self.constant_after):
+                self.block_steps = int(min(BLOCK_MAX, max(1, BLOCK_WORK // g.mask.size)))
         elif self._compiled(options, g.mask.size, g.shape[0]):
             self.kernel = kernels.numba_step(g.shape)
             self._spans = kernels.open_spans(self._mask)
@@ -175,7 +176,7 @@ class GridStepper(Stepper):
         f, mass_rate = self.sources.at(t)
         self._params[self._kernels.DT] = dt
         args = (u, v, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, u_out, v_out, self._stats)
-        if self.policy is None:
+        if self.policy is None or self.second:
             self.kernel(*args)
         else:
             self._on_threads(self._kernels.step, *args, self._spans)
@@ -191,10 +192,19 @@ class GridStepper(Stepper):
             dim=self.grid.dim, t_until=horizon.t, spread_below=horizon.spread, v_change_below=horizon.v_change_below,
             max_steps=self.policy.block_limit(min(max_steps, self.block_steps)),
         )  # fmt: skip
-        n, end = self._on_threads(
-            blocks.block, u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params,
-            self._stats, self._spans, self._control, self.records, steps=_steps_taken,
-        )  # fmt: skip
+        if self.second:
+            from .second_blocks import block
+
+            flat = [_flat(a) for a in (u, v, u_next, v_next, f)]
+            n, end = self._on_threads(
+                block, *flat, self.kernel.arrays, self._params, self._stats, self._control, self.records,
+                steps=_steps_taken,
+            )  # fmt: skip
+        else:
+            n, end = self._on_threads(
+                blocks.block, u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1],
+                self._params, self._stats, self._spans, self._control, self.records, steps=_steps_taken,
+            )  # fmt: skip
         self.block_end = blocks.BLOCK_ENDS[end]
         return n, dict(zip(blocks.RECORD, self.records[:n].T.copy()))
 
@@ -250,6 +260,13 @@ def _second_kernel(grid, backend, inv_ext):
     from .second_kernels import second_step
 
     return second_step(grid.mask, inv_ext[0], inv_ext[1], (grid.h, grid.h))
+
+
+def _flat(array):
+    """A C-contiguous grid array's flat view (the second-order block writes through it)."""
+    if not array.flags.c_contiguous:
+        raise ValueError("the second-order block takes C-contiguous grid arrays")
+    return array.reshape(-1)
 
 
 def _steps_taken(block):

@@ -1,0 +1,65 @@
+"""Blocks of second-order steps on the grid: the loop's steps in one compiled call.
+
+The block of :mod:`siloheap.evolution.grid.blocks` with the second-order step of
+:mod:`siloheap.evolution.grid.second_kernels` in place of the first-order rows: the
+same Δt rule, the same judgement of each try and the same records
+(:func:`~siloheap.evolution.grid.blocks._block_propose`, ``_block_judge``,
+``_block_record_change``, ``_block_end``, taken from there), so that its states are the
+per-step loop's bit for bit. Only the call that takes one step differs: the Heun step of
+the second-order rate on the flat arrays of the active nodes, on one thread.
+
+numba caches this file's block by this file alone: after a change to the second-order
+kernels or to the pieces taken from blocks.py, touch this file.
+
+References
+----------
+docs/performance.md §5; docs/method.md §5.7.
+"""
+
+import math
+
+import numba
+
+from ...threads import Threaded
+from .blocks import (
+    _ACCEPTED, _RETRY, END_REDO, _block_end, _block_judge, _block_propose, _block_record_change,
+)  # fmt: skip
+from .kernels import ALPHA, BETA, DT, GAMMA
+from .second_kernels import _step
+
+__all__ = ["block"]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _block_serial(u, v, u_next, v_next, f, kernel, params, stats, control, records):
+    """The block's second-order steps; ``kernel`` the tuple of :meth:`.second_kernels.SecondKernel.arrays`."""
+    index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, nodes, work = kernel
+    n, code = 0, _RETRY
+    while code == _RETRY:
+        dt, landing = _block_propose(control)
+        if math.isnan(dt):
+            code = END_REDO
+            break
+        params[DT] = dt
+        _step(
+            u, v, f, index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff,
+            params[ALPHA], params[BETA], params[GAMMA], dt, u_next, v_next, stats, nodes, work,
+        )  # fmt: skip
+        verdict = _block_judge(control, params, stats, records, n, dt, landing)
+        if verdict == _ACCEPTED:
+            u, v, u_next, v_next = u_next, v_next, u, v
+            n += 1
+            _block_record_change(control, records, n, v, v_next)
+            code = _block_end(control, records, n, landing)
+        else:
+            code = verdict
+    return n, code
+
+
+#: Up to ``control[C_MAX_STEPS]`` second-order steps of the loop from (u, v):
+#: ``block(threads, u, v, u_next, v_next, f, kernel, params, stats, control, records)``
+#: with u, v, u_next, v_next and f the flat (C-order) grid arrays and ``kernel`` the step's
+#: arrays (:meth:`.second_kernels.SecondKernel.arrays`); otherwise as
+#: :data:`siloheap.evolution.grid.blocks.block`. One thread whatever ``threads``: the
+#: second-order step has no parallel build.
+block = Threaded(_block_serial, _block_serial)
