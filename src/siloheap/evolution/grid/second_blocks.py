@@ -33,7 +33,7 @@ __all__ = ["block"]
 @numba.njit(cache=True, error_model="numpy")
 def _block_serial(u, v, u_next, v_next, f, kernel, params, stats, control, records):
     """The block's second-order steps; ``kernel`` the tuple of :meth:`.second_kernels.SecondKernel.arrays`."""
-    index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, nodes, work = kernel
+    index, row, volume, prev, nxt, left, right, inv, hs, smooth, nodes, work = kernel
     n, code = 0, _RETRY
     while code == _RETRY:
         dt, landing = _block_propose(control)
@@ -42,7 +42,7 @@ def _block_serial(u, v, u_next, v_next, f, kernel, params, stats, control, recor
             break
         params[DT] = dt
         _step(
-            u, v, f, index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff,
+            u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth,
             params[ALPHA], params[BETA], params[GAMMA], dt, u_next, v_next, stats, nodes, work,
         )  # fmt: skip
         verdict = _block_judge(control, params, stats, records, n, dt, landing)

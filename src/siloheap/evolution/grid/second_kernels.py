@@ -4,11 +4,16 @@ Heun's SSP Runge–Kutta 2 on the semi-implicit stage of the second-order rate
 (docs/method.md §5.7): per direction, the weighted ENO2 differences in the Godunov
 slope and the upwind flux with smoothness-weighted face values of v, as
 :mod:`siloheap.evolution.grid.second` defines them, written as loops over the active
-nodes and the open faces. The numba functions take raw arrays and floats only: the
-node maps (the neighbour at −1 and +1 along each direction, the mirrored node beyond a
-wall) and the faces with the nodes beyond them are built once per grid, in numpy, by
-:func:`second_step`, which returns a step with the first-order step's signature. The
+nodes, each loop writing only its own node (the flux of the face after a node is stored
+at that node, and each node gathers its two faces'). The numba functions take raw arrays
+and floats only: the node maps (the nodes at −1 and +1 along each direction, mirrored
+beyond a wall, and the real neighbours, −1 at a wall) are built once per grid, in numpy,
+by :func:`second_step`, which returns a step with the first-order step's signature. The
 tests compare it with the numpy version on random states (to 1e-12).
+
+Its cost per node update is many first-order ones (benchmarks/bench_second.py): the
+first-order rows are a stencil over contiguous grid rows, this step gathers through the
+node maps, with three divisions per node and direction in the weights.
 
 References
 ----------
@@ -70,23 +75,27 @@ def _upwind_face(v_up, v_down, outer, beyond, eps):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, e, supply, outflow, work):
+def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, e, supply, outflow, work):
     """e, G + f and the outflow-and-erosion rate at the n active nodes (arrays of the node numbering).
 
-    Each face reconstructs v from its upwind node only (the other reconstruction is not used).
+    Along each direction: the second differences d, their smoothness B and the Godunov
+    slope at every node (``prev``, ``nxt``: the nodes at −1 and +1, mirrored beyond a
+    wall); then the flux of the face after each node (``right``: its real neighbour at +1,
+    −1 where a wall is), with v reconstructed from the face's upwind node only; then each
+    node gathers the fluxes and outflow rates of its two faces (``left``: its real
+    neighbour at −1). Every loop runs over the nodes and writes only its own node.
     """
     n = u.shape[0]
     dims = hs.shape[0]
-    g2 = work[0]
-    d = work[1]
-    B = work[2]
+    g2, d, B = work[0], work[1], work[2]
+    flux, rate_a, rate_b = work[5], work[6], work[7]
     for k in range(n):
         g2[k] = 0.0
         supply[k] = f[k]
         outflow[k] = 0.0
     for q in range(dims):
         inv_h = 1.0 / hs[q]
-        pq, nq, iq = prev[q], nxt[q], inv[q]
+        pq, nq, lq, rq, iq = prev[q], nxt[q], left[q], right[q], inv[q]
         for k in range(n):
             d[k] = ((u[nq[k]] - u[k]) - (u[k] - u[pq[k]])) * inv_h
         for k in range(n):
@@ -98,30 +107,43 @@ def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, be
             g = max(max(minus, -plus), 0.0)
             g2[k] += g * g
         sq = smooth[q]
-        for j in range(foff[q], foff[q + 1]):
-            a, b = fa[j], fb[j]
+        for a in range(n):  # the face (a, b) after node a
+            b = rq[a]
+            if b < 0:
+                flux[a] = 0.0
+                rate_a[a] = 0.0
+                rate_b[a] = 0.0
+                continue
             va, vb = v[a], v[b]
             eps = sq * 0.5 * (va + vb)
             eps = eps * eps
-            left = va - v[fal[j]] if fal[j] >= 0 else math.nan  # beyond a, oriented as va − vb is: −(v_a − v_{a−1})
-            right = v[fbr[j]] - vb if fbr[j] >= 0 else math.nan
+            before, after = lq[a], rq[b]
+            outer_a = va - v[before] if before >= 0 else math.nan  # v_a − v_{a−1}
+            outer_b = v[after] - vb if after >= 0 else math.nan  # v_{b+1} − v_b
             s = (u[b] - u[a]) * inv_h
             if s > 0:  # upwind b: v^R = v_b − ½W(v_{b+1} − v_b, v_b − v_a)
                 v_up = vb
-                v_face = _upwind_face(vb, va, right, left, eps)
-                to = b
+                v_face = _upwind_face(vb, va, outer_b, outer_a, eps)
             else:  # upwind a: v^L = v_a + ½W(v_a − v_{a−1}, v_b − v_a)
                 v_up = va
-                v_face = _upwind_face(va, vb, -left, -right, eps)
-                to = a
-            flux = -beta * v_face * s
-            supply[a] -= flux * iq[a]
-            supply[b] += flux * iq[b]
+                v_face = _upwind_face(va, vb, -outer_a, -outer_b, eps)
+            flux[a] = -beta * v_face * s
             if v_up > 0:
                 ratio = v_face / v_up
             else:
                 ratio = 2.0 if v_face > 0 else 0.0
-            outflow[to] += beta * abs(s) * ratio * iq[to]
+            r = beta * abs(s) * ratio
+            rate_a[a] = 0.0 if s > 0 else r
+            rate_b[a] = r if s > 0 else 0.0
+        for k in range(n):
+            gain = -flux[k]
+            out = rate_a[k]
+            kp = lq[k]
+            if kp >= 0:
+                gain += flux[kp]
+                out += rate_b[kp]
+            supply[k] += gain * iq[k]
+            outflow[k] += out * iq[k]
     for k in range(n):
         e[k] = gamma * (alpha - math.sqrt(g2[k]))
         outflow[k] += max(-e[k], 0.0)
@@ -129,12 +151,12 @@ def _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, be
 
 @numba.njit(cache=True, error_model="numpy")
 def _stage(
-    u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u_new, v_new, out, work
+    u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u_new, v_new, out, work
 ):  # fmt: skip
     """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v)."""
     e = work[3]
     supply = work[4]
-    _rate(u, v, f, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, e, supply, out, work)
+    _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, e, supply, out, work)
     for k in range(u.shape[0]):
         vn = (v[k] + dt * supply[k]) / (1.0 + dt * e[k])
         v_new[k] = vn
@@ -143,7 +165,7 @@ def _stage(
 
 @numba.njit(cache=True, error_model="numpy")
 def _step(
-    u, v, f, index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt,
+    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt,
     u_out, v_out, stats, nodes, work,
 ):  # fmt: skip
     """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics.
@@ -158,8 +180,8 @@ def _step(
         un[k] = u[index[k]]
         vn[k] = v[index[k]]
         fn[k] = f[index[k]]
-    _stage(un, vn, fn, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u1, v1, out0, work)
-    _stage(u1, v1, fn, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, alpha, beta, gamma, dt, u2, v2, out1, work)
+    _stage(un, vn, fn, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u1, v1, out0, work)
+    _stage(u1, v1, fn, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u2, v2, out1, work)
     rows = stats.shape[0] - 1
     for r in range(rows):
         stats[r, OUTFLOW_MAX] = 0.0
@@ -233,7 +255,8 @@ class SecondKernel:
         self.inv = np.empty((dims, n))
         self.hs = np.array([d.h for d in directions], dtype=float)
         self.smooth = SMOOTH_V * self.hs / length
-        fa, fb, fal, fbr, foff = [], [], [], [], [0]
+        self.left = np.empty((dims, n), dtype=np.int64)
+        self.right = np.empty((dims, n), dtype=np.int64)
         nodes = np.arange(n)
         for q, d in enumerate(directions):
             left = np.full(n, -1)
@@ -245,27 +268,20 @@ class SecondKernel:
             self.next[q] = np.where(right >= 0, right, np.where(on_wall, left, nodes))
             self.prev[q] = np.where(self.prev[q] >= 0, self.prev[q], nodes)
             self.next[q] = np.where(self.next[q] >= 0, self.next[q], nodes)
+            self.left[q], self.right[q] = left, right
             self.inv[q] = d.inv
-            fa.append(d.a)
-            fb.append(d.b)
-            fal.append(left[d.a])
-            fbr.append(right[d.b])
-            foff.append(foff[-1] + len(d.a))
-        cat = [np.concatenate(x).astype(np.int64) if x else np.zeros(0, np.int64) for x in (fa, fb, fal, fbr)]
-        self.fa, self.fb, self.fal, self.fbr = cat
-        self.foff = np.array(foff, dtype=np.int64)
         ext_x = 1.0 / np.asarray(inv_ext_x, dtype=float)
         ext_y = 1.0 / np.asarray(inv_ext_y, dtype=float)
         self.volume = np.broadcast_to(ext_y[:, None] * ext_x[None, :], m.shape).reshape(-1)[index].copy()
         self.nodes = np.empty((9, n))
-        self.work = np.empty((5, n))
+        self.work = np.empty((8, n))
 
     @property
     def arrays(self):
         """The step's arrays after the state, in :func:`_step`'s order (what a block of steps takes)."""
         return (
-            self.index, self.row, self.volume, self.prev, self.next, self.inv, self.hs, self.smooth,
-            self.fa, self.fb, self.fal, self.fbr, self.foff, self.nodes, self.work,
+            self.index, self.row, self.volume, self.prev, self.next, self.left, self.right, self.inv, self.hs,
+            self.smooth, self.nodes, self.work,
         )  # fmt: skip
 
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
@@ -274,9 +290,9 @@ class SecondKernel:
         if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
             raise ValueError("u_out and v_out must be C-contiguous grid arrays")
         uo, vo = u_out.reshape(-1), v_out.reshape(-1)
-        index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff, nodes, work = self.arrays
+        index, row, volume, prev, nxt, left, right, inv, hs, smooth, nodes, work = self.arrays
         _step(
-            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, inv, hs, smooth, fa, fb, fal, fbr, foff,
+            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth,
             alpha, beta, gamma, dt, uo, vo, stats, nodes, work,
         )  # fmt: skip
 
