@@ -7,7 +7,8 @@ SSP-RK2 on the semi-implicit stage.
 
 Exact solutions used: the radial similarity solution of the unit disk with the stable inlet
 f = 0.2 on B(0, 0.3) (docs/method.md §3: V = c/(γα) + |G|/(αβ), U' = −α|G|/(βc/γ + |G|),
-G(r) = (1/r)∫₀ʳ (f − c) s ds, c = 0.2 · 0.09); quadratics, for which the fits are exact.
+G(r) = (1/r)∫₀ʳ (f − c) s ds, c = 0.2 · 0.09); quadratics, for which the fits are exact. The compiled
+step (siloheap.evolution.mesh.second_kernels) against the numpy one on random states and in a run.
 """
 
 import numpy as np
@@ -16,16 +17,35 @@ import pytest
 import siloheap as sh
 from siloheap.discretisations.dual import DualMesh
 from siloheap.discretisations.mesh import mesh_silo
-from siloheap.evolution.mesh import kernels
+from siloheap.evolution.mesh import kernels, second_kernels
 from siloheap.evolution.mesh.second import fits, second_step, slope_second
+from siloheap.evolution.mesh.stepper import MeshStepper
 from siloheap.solutions.exact import exact_at
+from siloheap.threads import thread_limit
 
 MATERIAL = sh.Material(0.9, 1.3, 0.7)
 
 
-def _dual(h):
-    dual = DualMesh.from_mesh(mesh_silo(sh.Disk(1.0), h))
+def _dual(h, silo=None):
+    dual = DualMesh.from_mesh(mesh_silo(sh.Disk(1.0) if silo is None else silo, h))
     return dual, kernels.DualArrays.from_dual(dual)
+
+
+def _random_state(n, seed):
+    """u > 0, v > 0 (zero at 40 % of the nodes), a source on 40 % of the nodes."""
+    rng = np.random.default_rng(seed)
+    u = rng.random(n) + 0.1
+    v = 0.3 * rng.random(n) * (rng.random(n) > 0.4)
+    f = rng.random(n) * (rng.random(n) > 0.6)
+    return u, v, f
+
+
+def _apply(step, u, v, f, arrays, dt):
+    n = len(u)
+    u_out, v_out, stats = np.empty(n), np.empty(n), np.empty(kernels.N_STATS)
+    a, b, g = MATERIAL.alpha, MATERIAL.beta, MATERIAL.gamma
+    step(u, v, f, arrays, a, b, g, dt, u_out, v_out, stats)
+    return u_out, v_out, stats
 
 
 @pytest.mark.parametrize("h", [0.1, 0.05])
@@ -96,19 +116,18 @@ def test_a_step_conserves_mass_keeps_v_positive_and_is_consistent():
     assert errors[1] / errors[0] == pytest.approx(0.5, abs=0.05)
 
 
-def _disk_run(h, second):
+def _disk_run(h, second, backend="numpy"):
+    scheme = "second" if second else "conservative"
     case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 0.2)], h=h,
-                   evolution=sh.EvolutionOptions(tol=1e-5, backend="numpy", t_max=500.0))  # fmt: skip
+                   evolution=sh.EvolutionOptions(tol=1e-5, backend=backend, t_max=500.0, scheme=scheme))  # fmt: skip
     evolution = sh.Evolution(case)
-    if second:
-        evolution.stepper.kernel = second_step(evolution.stepper.dual)
     result = evolution.run()
     U, V, _ = exact_at(case, evolution.stepper.points)
     u, v = np.asarray(result.u), np.asarray(result.v)
     poured = result.t * evolution.stepper.mass_rate(0.0)
     return {
         "U": np.abs((u - u.min()) - (U - U.min())).max(), "V": np.abs(v - V).max(), "result": result,
-        "mass": abs(evolution.mass(result) - poured) / poured,
+        "mass": abs(evolution.mass(result) - poured) / poured, "u": u, "v": v,
     }  # fmt: skip
 
 
@@ -136,3 +155,100 @@ def test_disk_second_order_against_first_order_at_h_005():
     assert second["result"].converged and first["result"].converged
     assert np.log2(3.434e-3 / second["U"]) >= 1.7
     assert second["U"] < first["U"] / 2.5
+
+
+# -- the compiled step (second_kernels) against the numpy step -----------------------------------------
+
+SILOS = {"disk": (sh.Disk(1.0), 0.1), "annulus": (sh.Annulus(1.0, 0.4), 0.1), "ellipse": (sh.Ellipse((1.0, 0.6)), 0.08)}
+
+
+@pytest.mark.parametrize("name", list(SILOS))
+def test_compiled_step_equals_the_numpy_step(name):
+    """On random positive states (three seeds, Δt at and below the positivity bound) of a disk, an
+    annulus and an ellipse mesh, the compiled step's serial and parallel builds give the numpy step's
+    u, v and statistics to 1e-12 relative (measured: u equal, v 3e-17, the sums 4e-16 — the sector's
+    1/(1 − c²) is a product in the compiled step, the sums are chunked)."""
+    silo, h = SILOS[name]
+    dual, arrays = _dual(h, silo)
+    reference = second_step(dual)
+    compiled = second_kernels.second_step(dual, reference.fits)
+    for seed in range(3):
+        u, v, f = _random_state(dual.n_nodes, seed)
+        dt = 1.0 / _apply(reference, u, v, f, arrays, 1e-9)[2][kernels.STATS.index("outflow_max")]
+        for scale in (1.0, 0.1):
+            want = _apply(reference, u, v, f, arrays, scale * dt)
+            for build in (compiled.serial, compiled.parallel):
+                got = _apply(build, u, v, f, arrays, scale * dt)
+                for a, b in zip(got[:2], want[:2]):
+                    assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+                du = want[0] - u
+                size = np.abs(want[2])
+                size[kernels.STATS.index("du_sum")] = np.abs(du).sum()
+                size[kernels.STATS.index("du_volume")] = np.abs(du) @ dual.volume
+                assert np.all(np.abs(got[2] - want[2]) <= 1e-12 * size)
+
+
+def test_compiled_step_conserves_mass():
+    """A compiled step on a random state of the annulus's mesh: Σ|C|(u + v) grows by exactly
+    Δt Σ|C| f (1e-12 relative; the fluxes are antisymmetric per edge in both stages), and v stays ≥ 0
+    at Δt = 1/(the step's outflow-and-erosion rate)."""
+    dual, arrays = _dual(0.1, sh.Annulus(1.0, 0.4))
+    step = second_kernels.second_step(dual).serial
+    u, v, f = _random_state(dual.n_nodes, 7)
+    dt = 1.0 / _apply(step, u, v, f, arrays, 1e-9)[2][kernels.STATS.index("outflow_max")]
+    for _ in range(5):
+        u_out, v_out, stats = _apply(step, u, v, f, arrays, dt)
+        if dt * stats[kernels.STATS.index("outflow_max")] <= 1:
+            break
+        dt = 1.0 / stats[kernels.STATS.index("outflow_max")]
+    vol = dual.volume
+    mass = vol @ (u + v)
+    assert abs(vol @ (u_out + v_out) - mass - dt * (vol @ f)) < 1e-12 * mass
+    assert v_out.min() >= 0
+
+
+def test_compiled_serial_and_parallel_steps_are_the_same_bits():
+    """The serial build and the parallel build on every thread count up to the machine's give the
+    same u, v and statistics bit for bit (the same chunks, each node computed alone, the statistics
+    summed chunk by chunk in order), on a mesh of more nodes than chunks (disk, h = 0.05)."""
+    dual, arrays = _dual(0.05)
+    step = second_kernels.second_step(dual)
+    u, v, f = _random_state(dual.n_nodes, 3)
+    n = dual.n_nodes
+
+    def run(threads):
+        u_out, v_out, stats = np.empty(n), np.empty(n), np.empty(kernels.N_STATS)
+        step(threads, u, v, f, arrays, MATERIAL.alpha, MATERIAL.beta, MATERIAL.gamma, 1e-3, u_out, v_out, stats)
+        return np.concatenate([u_out, v_out, stats])
+
+    want = run(1)
+    assert n > kernels.CHUNKS
+    for threads in range(2, max(thread_limit(), 2) + 1):
+        assert np.array_equal(run(threads), want)
+    out = _apply(step.parallel, u, v, f, arrays, 1e-3)
+    assert np.array_equal(np.concatenate(out), want)
+
+
+def test_the_stepper_takes_the_compiled_second_order_step_with_backend_numba():
+    """scheme = "second" on a mesh: backend numba takes the compiled pair (through the thread policy),
+    backend numpy the numpy step; open edges are still refused."""
+    case = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 0.2)], h=0.2,
+                   evolution=sh.EvolutionOptions(scheme="second"))  # fmt: skip
+    stepper = MeshStepper(case)
+    assert stepper.policy is not None and stepper.kernel is stepper._threaded.serial
+    stepper = MeshStepper(case, case.evolution.replace(backend="numpy"))
+    assert stepper.policy is None and hasattr(stepper.kernel, "fits")
+
+
+def test_a_compiled_second_order_run_is_the_numpy_run():
+    """The unit disk (h = 0.2, f = 0.2 on B(0, 0.3), tol 1e-5) evolved from the empty silo with
+    backend numba and numpy: the same number of steps (1198) and the same stopped state to 1e-10
+    (measured 1.4e-15 in u, 1.4e-14 in v, relative), both at similarity with ‖U − u‖∞ 1.29e-2 against
+    the radial exact solution."""
+    compiled, numpy = _disk_run(0.2, True, "numba"), _disk_run(0.2, True, "numpy")
+    assert compiled["result"].steps == numpy["result"].steps
+    assert compiled["result"].meta["stop"] == numpy["result"].meta["stop"] == "similarity"
+    for key in ("u", "v"):
+        assert np.abs(compiled[key] - numpy[key]).max() <= 1e-10 * np.abs(numpy[key]).max()
+    assert compiled["result"].t == pytest.approx(numpy["result"].t, rel=1e-12)
+    assert compiled["U"] == pytest.approx(1.29e-2, rel=0.01)

@@ -32,6 +32,7 @@ import numpy as np
 from ...discretisations.dual import DualMesh
 from ...errors import CaseError
 from ...problem.options import SECOND
+from ...threads import worth_threads
 from ..stats import N_STATS, StepStats
 from ..stepper import Stepper
 
@@ -131,7 +132,9 @@ class MeshStepper(Stepper):
         most ``NUMBA_NUM_THREADS`` and the cores of the CPU affinity; None chooses at
         every step, as on the grid: :class:`~siloheap.threads.ThreadPolicy`,
         docs/performance.md §1). The scheme is the conservative upwind one with the
-        mesh's own upwind slope: the paper's variants are refused.
+        mesh's own upwind slope, or the second-order one (``scheme = "second"``:
+        :mod:`.second_kernels` compiled, :mod:`.second` with the numpy backend); the
+        paper's variants are refused.
 
     Raises
     ------
@@ -160,7 +163,8 @@ class MeshStepper(Stepper):
     static : bool
         True when the source does not change with time.
     policy : siloheap.threads.ThreadPolicy or None
-        The thread policy of the compiled kernel (None with the numpy twin).
+        The thread policy of the compiled kernel (None with the numpy twin): it picks
+        the serial or the parallel build of the scheme's compiled step at every step.
 
     References
     ----------
@@ -198,12 +202,20 @@ class MeshStepper(Stepper):
             raise CaseError("source", "no mass falls on the mesh")
         self.arrays = kernels.DualArrays.from_dual(self.dual)
         n = self.dual.n_nodes
-        if options.scheme == SECOND:
+        compiled = self._compiled(options, n, n)
+        #: The compiled step's serial and parallel builds, which the thread policy picks from.
+        self._threaded = kernels.step
+        if options.scheme == SECOND and compiled:
+            from .second_kernels import second_step
+
+            self._threaded = second_step(self.dual)
+            self.kernel = self._threaded.for_work(worth_threads(n, n))
+        elif options.scheme == SECOND:
             from .second import second_step
 
-            self.kernel = second_step(self.dual)  # numpy only, whatever the backend
+            self.kernel = second_step(self.dual)
         else:
-            self.kernel = kernels.numba_step(n) if self._compiled(options, n, n) else kernels.step_numpy
+            self.kernel = kernels.numba_step(n) if compiled else kernels.step_numpy
         self.shape = (n,)
         self.points = self.dual.points
         self.volume = self.dual.volume
@@ -246,7 +258,7 @@ class MeshStepper(Stepper):
         if self.policy is None:
             self.kernel(*args)
         else:
-            self._on_threads(self._kernels.step, *args)
+            self._on_threads(self._threaded, *args)
         return StepStats(*self._stats.tolist()), mass_rate
 
     def stability_rate(self, stats):
