@@ -211,7 +211,8 @@ def test_scheme_second_in_the_evolution_table():
     h = 0.01 (tol 1e-5) stops at similarity with ‖V − v‖∞ against the exact V below 4.5e-5 (measured
     1.59e-5; first order 4.50e-4), the stepper's linearisation is the second-order rate; the
     second-order scheme with the paper's slope is refused; on the triangulation it runs the mesh's
-    second-order numpy step (tests/test_mesh_second.py), on a silo with open edges it is refused."""
+    compiled second-order step (tests/test_mesh_second.py), on a curved silo with open edges (the
+    mesh) it is refused."""
     case = table1_case(0.01, tol=1e-5, scheme="second")
     evolution = sh.Evolution(case)
     assert isinstance(evolution.stepper.linearisation(), SecondOrder)
@@ -223,7 +224,9 @@ def test_scheme_second_in_the_evolution_table():
         sh.EvolutionOptions(scheme="second", slope="maxabs")
     disk = sh.Case(silo=sh.Disk(1.0), source=[sh.Ball([0.0, 0.0], 0.3, 1.0)], h=0.2,
                    evolution=sh.EvolutionOptions(scheme="second"))  # fmt: skip
-    assert hasattr(sh.Evolution(disk).stepper.kernel, "fits")
+    from siloheap.evolution.mesh import second_kernels
+
+    assert sh.Evolution(disk).stepper._threaded.serial.__module__ == second_kernels.__name__
     open_disk = sh.Case.from_dict({
         "silo": {"shape": "disk", "radius": 1.0}, "boundary": {"open": [{"angles": [0, 90]}]},
         "source": [{"kind": "ball", "center": [0.0, 0.0], "radius": 0.3, "intensity": 1.0}],
