@@ -49,7 +49,8 @@ from ...discretisations.grid import Grid
 from ...problem.openings import Boundary
 from ...problem.options import SLOPES
 from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, V_MAX, V_MIN
-from .stepper import GridStepper
+from .second import step_second_numpy
+from .stepper import GridStepper, _flat
 
 __all__ = ["Outlets", "OpenGridStepper", "OpenSemiDiscrete", "compiled_open_step"]
 
@@ -303,7 +304,11 @@ class OpenGridStepper(GridStepper):
     (:func:`~siloheap.evolution.grid.scheme.step_numpy` with ``outlets``), one step at a
     time, or with the compiled backend the compiled walled step and the compiled
     correction of the open nodes (:func:`compiled_open_step`), in blocks of steps where
-    the source is constant (:meth:`block`), on one thread.
+    the source is constant (:meth:`block`), on one thread. With ``scheme = "second"`` the
+    second-order step with the open update in each stage: its numpy step
+    (:func:`~siloheap.evolution.grid.second.step_second_numpy` with ``outlets``) or its
+    compiled one (:class:`~siloheap.evolution.grid.second_kernels.OpenSecondKernel`, in the
+    blocks of :data:`~siloheap.evolution.grid.second_blocks.open_block`; docs/open-edges.md §6).
 
     Attributes
     ----------
@@ -311,21 +316,26 @@ class OpenGridStepper(GridStepper):
     """
 
     def __init__(self, case, options=None):
-        from ...errors import CaseError
         from .scheme import step_numpy
 
-        if (case.evolution if options is None else options).scheme == "second":  # the second-order scheme (issue 19)
-            raise CaseError("evolution.scheme", "open edges have the first-order scheme only: drop scheme = \"second\"")
         super().__init__(case.replace(boundary=Boundary()), options)
         self.grid = Grid(case.silo, case.h)
         self.outlets = Outlets(self.grid)
         options = case.evolution if options is None else options
         if options.backend == "numpy":
-            self.kernel = partial(step_numpy, outlets=self.outlets)
+            step = step_second_numpy if self.second else step_numpy
+            self.kernel = partial(step, outlets=self.outlets)
             self.block_steps = 1
+        elif self.second:  # the open second-order step (docs/open-edges.md §6), in blocks as the walled one
+            from .second_kernels import OpenSecondKernel
+
+            inv_ext = self._inv_ext
+            self.kernel = OpenSecondKernel(self.grid.mask, inv_ext[0], inv_ext[1], (self.grid.h, self.grid.h),
+                                           self.outlets)  # fmt: skip
         else:  # blocks where the walled grid would have them (a source constant from some time on)
             self.kernel = compiled_open_step(self._kernels.numba_step((1, 1)), self.outlets)
             self._spans = self._kernels.open_spans(self._mask)
+        if options.backend != "numpy":
             self.block_outflow = np.empty((self.block_steps, len(self.outlets.labels)))
             self.block_u_change = np.empty(self.block_steps)
         self.policy = None
@@ -347,11 +357,19 @@ class OpenGridStepper(GridStepper):
             dim=self.grid.dim, t_until=horizon.t, spread_below=horizon.spread, v_change_below=horizon.v_change_below,
             max_steps=min(max_steps, self.block_steps),
         )  # fmt: skip
-        n, end = open_block(
-            u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, self._stats,
-            self._spans, self._control, self.records, *self.kernel.faces.arrays(), self.block_outflow,
-            self.block_u_change,
-        )  # fmt: skip
+        if self.second:
+            from .second_blocks import open_block as open_second_block
+
+            n, end = open_second_block(
+                *(_flat(a) for a in (u, v, u_next, v_next, f)), self.kernel.arrays, self.kernel.open_arrays,
+                self._params, self._stats, self._control, self.records, self.block_outflow, self.block_u_change,
+            )  # fmt: skip
+        else:
+            n, end = open_block(
+                u, v, u_next, v_next, f, self._mask, self._inv_ext[0], self._inv_ext[1], self._params, self._stats,
+                self._spans, self._control, self.records, *self.kernel.faces.arrays(), self.block_outflow,
+                self.block_u_change,
+            )  # fmt: skip
         self.block_end = blocks.BLOCK_ENDS[end]
         if n:
             self.outlets.rate = self.block_outflow[n - 1].copy()
@@ -361,5 +379,10 @@ class OpenGridStepper(GridStepper):
         """The rate with the open faces and its Jacobian (:class:`OpenSemiDiscrete`); None for a
         scheme without a Jacobian. There is no similarity state to linearise about: the steady
         state is R = 0."""
-        semi = super().linearisation(t)
+        if self.second:  # the ENO2 differences beside the open nodes cut there (docs/open-edges.md §6)
+            from .second import SecondOrder
+
+            semi = SecondOrder(self.grid, self.material, self.sources.at(t)[0].copy(), open_nodes=self.outlets.nodes)
+        else:
+            semi = super().linearisation(t)
         return None if semi is None else OpenSemiDiscrete(semi, self.outlets)

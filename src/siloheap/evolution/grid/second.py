@@ -162,6 +162,8 @@ class Stencil(NamedTuple):
     has_right: np.ndarray  #: (F,) whether node b has a neighbour above it
     div: sp.csr_matrix  #: (n, F)
     smooth: float  #: SMOOTH_V · h / length: v's second differences below smooth · v count as smooth
+    cut_prev: np.ndarray  #: (n,) whether the node at −1 is an open node (the ENO2 stencil cut there)
+    cut_next: np.ndarray  #: (n,) whether the node at +1 is an open node
 
 
 def _select(rows, cols, shape, values=None):
@@ -169,10 +171,14 @@ def _select(rows, cols, shape, values=None):
     return sp.csr_matrix((values, (rows, cols)), shape=shape)
 
 
-def stencils(directions, n, length):
-    """The :class:`Stencil` of each direction of :func:`.scheme.open_faces`; ``length`` the silo's size."""
+def stencils(directions, n, length, open_nodes=None):
+    """The :class:`Stencil` of each direction of :func:`.scheme.open_faces`; ``length`` the silo's size,
+    ``open_nodes`` the positions of the open nodes (docs/open-edges.md §6), if any."""
     out = []
     nodes = np.arange(n)
+    is_open = np.zeros(n, dtype=bool)
+    if open_nodes is not None:
+        is_open[np.asarray(open_nodes, dtype=int)] = True
     for d in directions:
         F = len(d.a)
         faces = np.arange(F)
@@ -216,6 +222,7 @@ def stencils(directions, n, length):
                 va=_select(faces, d.a, (F, n)), vb=_select(faces, d.b, (F, n)),
                 va_left=_select(faces[hl], a_left[hl], (F, n)), vb_right=_select(faces[hr], b_right[hr], (F, n)),
                 has_left=hl, has_right=hr, div=div, smooth=SMOOTH_V * d.h / length,
+                cut_prev=has_l & is_open[np.maximum(left, 0)], cut_next=has_r & is_open[np.maximum(right, 0)],
             )  # fmt: skip
         )
     return out
@@ -315,14 +322,22 @@ def eno2_differences(st, s, derivative=False):
     m1, p1 = st.m1 @ s, st.p1 @ s
     d = p1 - m1
     dl, dr = st.prev @ d, st.next @ d
+    cm, cp = st.cut_prev, st.cut_next
     if not derivative:
         B = smoothness(d - dl, dr - d)
         Bl, Br = st.prev @ B, st.next @ B
-        return m1 + 0.5 * weighted(dl, d, Bl, B, OUTER), p1 - 0.5 * weighted(d, dr, B, Br, 1.0 - OUTER)
+        wm = np.where(cm, d, weighted(dl, d, Bl, B, OUTER))
+        wp = np.where(cp, d, weighted(d, dr, B, Br, 1.0 - OUTER))
+        return m1 + 0.5 * wm, p1 - 0.5 * wp
     B, Bx, By = smoothness(d - dl, dr - d, derivative=True)
     Bl, Br = st.prev @ B, st.next @ B
     wm, wm_a, wm_b, wm_Ba, wm_Bb = weighted(dl, d, Bl, B, OUTER, derivative=True)
     wp, wp_a, wp_b, wp_Ba, wp_Bb = weighted(d, dr, B, Br, 1.0 - OUTER, derivative=True)
+    # Next to an open node the stencil without it: W = d, the partials of the own difference alone.
+    wm, wm_a, wm_b, wm_Ba, wm_Bb = (np.where(cm, a, b) for a, b in zip((d, 0.0, 1.0, 0.0, 0.0),
+                                                                       (wm, wm_a, wm_b, wm_Ba, wm_Bb)))  # fmt: skip
+    wp, wp_a, wp_b, wp_Ba, wp_Bb = (np.where(cp, a, b) for a, b in zip((d, 1.0, 0.0, 0.0, 0.0),
+                                                                       (wp, wp_a, wp_b, wp_Ba, wp_Bb)))  # fmt: skip
     diag = sp.diags
     M1, P1 = st.m1 @ st.slope, st.p1 @ st.slope
     dd = P1 - M1
@@ -488,10 +503,21 @@ def second_rate(sts, u, v, f, alpha, beta, gamma, kind="weighted"):
     return e, supply, outflow + np.maximum(-e, 0.0)
 
 
-def stage(sts, u, v, f, alpha, beta, gamma, dt, kind="weighted"):
-    """One semi-implicit stage S: (u + δu, v_new) and the outflow-and-erosion rate of (u, v)."""
+def stage(sts, u, v, f, alpha, beta, gamma, dt, kind="weighted", outlets=None):
+    """One semi-implicit stage S: (u + δu, v_new) and the outflow-and-erosion rate of (u, v).
+
+    With ``outlets`` (:class:`.outlets.Outlets`) the open nodes take the open update: the
+    outflow rate o of (u) in the exchange's place and δu = 0 (u held), the stage's outflow
+    per open part left in ``outlets.rate`` (docs/open-edges.md §6). The outflow-and-erosion
+    rate returned is the walled one (it bounds the transport's, which alone limits Δt at an
+    open node: its update is implicit in o).
+    """
     e, supply, outflow = second_rate(sts, u, v, f, alpha, beta, gamma, kind)
+    if outlets is not None:
+        e = outlets.exchange(e, u, alpha, beta)
     du, v_new = semi_implicit_update(v, e, supply, dt)
+    if outlets is not None:
+        du = outlets.drain(du, v_new, dt)
     return u + du, v_new, outflow
 
 
@@ -510,17 +536,18 @@ def box_length(mask, inv_ext_x, inv_ext_y):
     return length
 
 
-def _grid_stencils(mask, inv_ext_x, inv_ext_y, spacing):
-    key = (mask.shape, mask.tobytes(), np.asarray(inv_ext_x).tobytes(), np.asarray(inv_ext_y).tobytes(), spacing)
+def _grid_stencils(mask, inv_ext_x, inv_ext_y, spacing, open_nodes=None):
+    key = (mask.shape, mask.tobytes(), np.asarray(inv_ext_x).tobytes(), np.asarray(inv_ext_y).tobytes(), spacing,
+           None if open_nodes is None else np.asarray(open_nodes).tobytes())  # fmt: skip
     if key not in _CACHE:
         if len(_CACHE) > 8:
             _CACHE.clear()
         index, directions = open_faces(mask, inv_ext_x, inv_ext_y, spacing)
-        _CACHE[key] = index, stencils(directions, len(index), box_length(mask, inv_ext_x, inv_ext_y))
+        _CACHE[key] = index, stencils(directions, len(index), box_length(mask, inv_ext_x, inv_ext_y), open_nodes)
     return _CACHE[key]
 
 
-def step_second_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+def step_second_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats, outlets=None):
     """One step of the second-order scheme in numpy, with the first-order step's signature.
 
     x¹ = S(xⁿ), x² = S(x¹), xⁿ⁺¹ = (xⁿ + x²)/2 with the semi-implicit stage S of the
@@ -529,17 +556,28 @@ def step_second_numpy(u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out,
     the larger of the two stages' (each stage keeps v ≥ 0 when Δt times its rate is
     ≤ 1); the transport and slope flags of ``params`` are not read.
 
+    With ``outlets`` each stage gives the open nodes the open update (:func:`stage`), and
+    ``outlets.rate`` is the mean of the two stages' outflow per open part: the mass that
+    leaves in the step is ½Δt(r¹ + r²), since xⁿ⁺¹ = ½(xⁿ + x²) and each stage loses Δt
+    times its own.
+
     Parameters
     ----------
     u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats
         As :func:`.scheme.step_numpy`.
+    outlets : siloheap.evolution.grid.outlets.Outlets, optional
+        Open faces (docs/open-edges.md §2 and §6).
     """
     inv_hx, inv_hy, alpha, beta, gamma, dt = params[:6]
     m = mask.astype(bool)
-    index, sts = _grid_stencils(m, inv_ext_x, inv_ext_y, (1.0 / inv_hx, 1.0 / inv_hy))
+    index, sts = _grid_stencils(m, inv_ext_x, inv_ext_y, (1.0 / inv_hx, 1.0 / inv_hy),
+                                None if outlets is None else outlets.nodes)  # fmt: skip
     un, vn, fn = (np.asarray(a, dtype=float).reshape(-1)[index] for a in (u, v, f))
-    u1, v1, out0 = stage(sts, un, vn, fn, alpha, beta, gamma, dt)
-    u2, v2, out1 = stage(sts, u1, v1, fn, alpha, beta, gamma, dt)
+    u1, v1, out0 = stage(sts, un, vn, fn, alpha, beta, gamma, dt, outlets=outlets)
+    rate = None if outlets is None else outlets.rate
+    u2, v2, out1 = stage(sts, u1, v1, fn, alpha, beta, gamma, dt, outlets=outlets)
+    if outlets is not None:
+        outlets.rate = 0.5 * (rate + outlets.rate)
     u_new_n = 0.5 * (un + u2)
     v_new_n = 0.5 * (vn + v2)
     v_new = np.array(v, dtype=float)
@@ -574,15 +612,20 @@ class SecondOrder(SemiDiscrete):
         As :class:`.scheme.SemiDiscrete`.
     limiter : {"weighted", "van_leer", "minmod"}
         The reconstruction of v on the faces (:func:`face_values`, :data:`LIMITERS`).
+    open_nodes : ndarray of int, optional
+        The open nodes of a silo with open edges (:attr:`.outlets.Outlets.nodes`): the ENO2
+        differences beside them take the stencil without them (docs/open-edges.md §6); the
+        open update itself is :class:`.outlets.OpenSemiDiscrete`'s.
     """
 
-    def __init__(self, grid, material, f, tie="mean", limiter="weighted"):
+    def __init__(self, grid, material, f, tie="mean", limiter="weighted", open_nodes=None):
         super().__init__(grid, material, f, tie=tie)
         if limiter not in LIMITERS:
             raise ValueError(f"limiter must be one of {LIMITERS} (got {limiter!r})")
         self.limiter = limiter
+        self.open_nodes = open_nodes
         length = box_length(grid.mask, 1.0 / grid.extents[0], 1.0 / grid.extents[1])
-        self.stencils = stencils(self.directions, self.n, length)
+        self.stencils = stencils(self.directions, self.n, length, open_nodes)
 
     @classmethod
     def from_case(cls, case, h=None, scale=1.0, tie="mean", limiter="weighted"):
@@ -592,7 +635,8 @@ class SecondOrder(SemiDiscrete):
 
     def scaled(self, factor):
         """The same system with the source factor · f."""
-        return SecondOrder(self.grid, self.material, factor * self.f, tie=self.tie, limiter=self.limiter)
+        return SecondOrder(self.grid, self.material, factor * self.f, tie=self.tie, limiter=self.limiter,
+                           open_nodes=self.open_nodes)  # fmt: skip
 
     @property
     def linearised(self):

@@ -29,7 +29,7 @@ from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX,
 from .scheme import open_faces
 from .second import OUTER, SMOOTH_V, WALL_HALF, box_length
 
-__all__ = ["second_step", "SecondKernel"]
+__all__ = ["second_step", "SecondKernel", "OpenSecondKernel"]
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -75,7 +75,7 @@ def _upwind_face(v_up, v_down, outer, beyond, eps):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, e, supply, outflow, work):
+def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, e, supply, outflow, work):
     """e, G + f and the outflow-and-erosion rate at the n active nodes (arrays of the node numbering).
 
     Along each direction: the second differences d, their smoothness B and the Godunov
@@ -83,7 +83,9 @@ def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, 
     wall); then the flux of the face after each node (``right``: its real neighbour at +1,
     −1 where a wall is), with v reconstructed from the face's upwind node only; then each
     node gathers the fluxes and outflow rates of its two faces (``left``: its real
-    neighbour at −1). Every loop runs over the nodes and writes only its own node.
+    neighbour at −1). Every loop runs over the nodes and writes only its own node. ``cut``
+    (bit 1: the node at −1 is open, bit 2: the node at +1) makes the ENO2 difference beside
+    an open node take the stencil without it (:func:`.second.eno2_differences`); 0 on a closed silo.
     """
     n = u.shape[0]
     dims = hs.shape[0]
@@ -95,15 +97,17 @@ def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, 
         outflow[k] = 0.0
     for q in range(dims):
         inv_h = 1.0 / hs[q]
-        pq, nq, lq, rq, iq = prev[q], nxt[q], left[q], right[q], inv[q]
+        pq, nq, lq, rq, iq, cq = prev[q], nxt[q], left[q], right[q], inv[q], cut[q]
         for k in range(n):
             d[k] = ((u[nq[k]] - u[k]) - (u[k] - u[pq[k]])) * inv_h
         for k in range(n):
             B[k] = _smoothness(d[k] - d[pq[k]], d[nq[k]] - d[k])
         for k in range(n):
             kp, kn = pq[k], nq[k]
-            minus = (u[k] - u[kp]) * inv_h + 0.5 * _weighted(d[kp], d[k], B[kp], B[k], OUTER)
-            plus = (u[kn] - u[k]) * inv_h - 0.5 * _weighted(d[k], d[kn], B[k], B[kn], 1.0 - OUTER)
+            wm = d[k] if cq[k] & 1 else _weighted(d[kp], d[k], B[kp], B[k], OUTER)
+            wp = d[k] if cq[k] & 2 else _weighted(d[k], d[kn], B[k], B[kn], 1.0 - OUTER)
+            minus = (u[k] - u[kp]) * inv_h + 0.5 * wm
+            plus = (u[kn] - u[k]) * inv_h - 0.5 * wp
             g = max(max(minus, -plus), 0.0)
             g2[k] += g * g
         sq = smooth[q]
@@ -151,37 +155,34 @@ def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, 
 
 @numba.njit(cache=True, error_model="numpy")
 def _stage(
-    u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u_new, v_new, out, work
+    u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u_new, v_new, out, work
 ):  # fmt: skip
     """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v)."""
     e = work[3]
     supply = work[4]
-    _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, e, supply, out, work)
+    _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, e, supply, out, work)
     for k in range(u.shape[0]):
         vn = (v[k] + dt * supply[k]) / (1.0 + dt * e[k])
         v_new[k] = vn
         u_new[k] = u[k] + dt * e[k] * vn
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _step(
-    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt,
-    u_out, v_out, stats, nodes, work,
-):  # fmt: skip
-    """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics.
+@numba.njit(inline="always", error_model="numpy")
+def _gather(u, v, f, index, nodes):
+    """The state and source at the active nodes (nodes[0], nodes[1], nodes[2])."""
+    for k in range(index.shape[0]):
+        nodes[0][k] = u[index[k]]
+        nodes[1][k] = v[index[k]]
+        nodes[2][k] = f[index[k]]
 
-    ``index`` the active nodes' positions in the flat arrays, ``row`` their grid rows.
-    """
+
+@numba.njit(inline="always", error_model="numpy")
+def _finish(u, v, index, row, volume, u_out, v_out, stats, nodes):
+    """xⁿ⁺¹ = ½(xⁿ + x²) back on the flat grid arrays, with the per-row statistics."""
     n = index.shape[0]
-    un, vn, fn = nodes[0], nodes[1], nodes[2]
-    u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
+    un, vn = nodes[0], nodes[1]
+    u2, v2 = nodes[5], nodes[6]
     out0, out1 = nodes[7], nodes[8]
-    for k in range(n):
-        un[k] = u[index[k]]
-        vn[k] = v[index[k]]
-        fn[k] = f[index[k]]
-    _stage(un, vn, fn, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u1, v1, out0, work)
-    _stage(u1, v1, fn, prev, nxt, left, right, inv, hs, smooth, alpha, beta, gamma, dt, u2, v2, out1, work)
     rows = stats.shape[0] - 1
     for r in range(rows):
         stats[r, OUTFLOW_MAX] = 0.0
@@ -225,6 +226,85 @@ def _step(
         total[c] = 0.0
         for r in range(rows):
             total[c] += stats[r, c]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _step(
+    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt,
+    u_out, v_out, stats, nodes, work,
+):  # fmt: skip
+    """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics.
+
+    ``index`` the active nodes' positions in the flat arrays, ``row`` their grid rows.
+    """
+    _gather(u, v, f, index, nodes)
+    un, vn, fn = nodes[0], nodes[1], nodes[2]
+    u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
+    _stage(un, vn, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u1, v1, nodes[7], work)
+    _stage(u1, v1, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u2, v2, nodes[8], work)
+    _finish(u, v, index, row, volume, u_out, v_out, stats, nodes)
+
+
+# ---------------------------------------------------------------------------------------
+# Open edges: the open update in each stage (docs/open-edges.md §2 and §6)
+# ---------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _open_stage(
+    u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u_new, v_new, out, work,
+    onodes, fnode, finner, coef, length, part, h, sigma, rate,
+):  # fmt: skip
+    """:func:`_stage` with the open update at the open nodes (the twin of :func:`.second.stage` with outlets).
+
+    ``onodes`` the open nodes, and per open face ``fnode`` its node and ``finner`` its inward
+    neighbour (−1: none), all positions among the active nodes; ``coef`` |F|/|cell|,
+    ``length`` |F|, ``part`` its open part. The outflow rate o = β Σ_F σ_F |F|/|cell|,
+    σ_F = max((u_in − u_node)/h, α), takes the exchange's place, u is held; ``rate``
+    receives the outflow per part, β Σ_F v_new σ_F |F| (``sigma`` a work array of the faces).
+    """
+    e = work[3]
+    supply = work[4]
+    _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, e, supply, out, work)
+    for i in range(onodes.shape[0]):
+        e[onodes[i]] = 0.0
+    for j in range(fnode.shape[0]):
+        c = fnode[j]
+        up = u[finner[j]] if finner[j] >= 0 else u[c]
+        sigma[j] = max((up - u[c]) / h, alpha)
+        e[c] += beta * coef[j] * sigma[j]
+    for k in range(u.shape[0]):
+        vn = (v[k] + dt * supply[k]) / (1.0 + dt * e[k])
+        v_new[k] = vn
+        u_new[k] = u[k] + dt * e[k] * vn
+    for i in range(onodes.shape[0]):
+        u_new[onodes[i]] = u[onodes[i]]
+    rate[:] = 0.0
+    for j in range(fnode.shape[0]):
+        rate[part[j]] += beta * v_new[fnode[j]] * sigma[j] * length[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _open_step(
+    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt,
+    u_out, v_out, stats, nodes, work, onodes, fnode, finner, coef, length, part, h, sigma, rates, rate,
+):  # fmt: skip
+    """:func:`_step` with the open update in each stage; ``rate`` receives the mean ½(r¹ + r²) of the
+    two stages' outflow per open part (``rates``, shape (2, parts)), the rate of the mass that leaves."""
+    _gather(u, v, f, index, nodes)
+    un, vn, fn = nodes[0], nodes[1], nodes[2]
+    u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
+    _open_stage(
+        un, vn, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u1, v1, nodes[7], work,
+        onodes, fnode, finner, coef, length, part, h, sigma, rates[0],
+    )  # fmt: skip
+    _open_stage(
+        u1, v1, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u2, v2, nodes[8], work,
+        onodes, fnode, finner, coef, length, part, h, sigma, rates[1],
+    )  # fmt: skip
+    for p in range(rate.shape[0]):
+        rate[p] = 0.5 * (rates[0, p] + rates[1, p])
+    _finish(u, v, index, row, volume, u_out, v_out, stats, nodes)
 
 
 class SecondKernel:
@@ -275,13 +355,14 @@ class SecondKernel:
         self.volume = np.broadcast_to(ext_y[:, None] * ext_x[None, :], m.shape).reshape(-1)[index].copy()
         self.nodes = np.empty((9, n))
         self.work = np.empty((8, n))
+        self.cut = np.zeros((dims, n), dtype=np.int64)  # no open nodes (OpenSecondKernel sets them)
 
     @property
     def arrays(self):
         """The step's arrays after the state, in :func:`_step`'s order (what a block of steps takes)."""
         return (
             self.index, self.row, self.volume, self.prev, self.next, self.left, self.right, self.inv, self.hs,
-            self.smooth, self.nodes, self.work,
+            self.smooth, self.cut, self.nodes, self.work,
         )  # fmt: skip
 
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
@@ -290,11 +371,58 @@ class SecondKernel:
         if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
             raise ValueError("u_out and v_out must be C-contiguous grid arrays")
         uo, vo = u_out.reshape(-1), v_out.reshape(-1)
-        index, row, volume, prev, nxt, left, right, inv, hs, smooth, nodes, work = self.arrays
+        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = self.arrays
         _step(
-            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth,
+            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
             alpha, beta, gamma, dt, uo, vo, stats, nodes, work,
         )  # fmt: skip
+
+
+class OpenSecondKernel(SecondKernel):
+    """The compiled second-order step with open edges (:func:`_open_step`): :class:`SecondKernel` and the
+    open faces of ``outlets`` (:class:`.outlets.Outlets`) as arrays of the active nodes' numbering;
+    each call leaves the step's outflow per open part, ½(r¹ + r²), in ``outlets.rate``."""
+
+    def __init__(self, mask, inv_ext_x, inv_ext_y, spacing, outlets):
+        super().__init__(mask, inv_ext_x, inv_ext_y, spacing)
+        if not np.array_equal(self.index, outlets.index):
+            raise ValueError("the outlets belong to another grid")
+        self.outlets = outlets
+        self.onodes = np.asarray(outlets.nodes, dtype=np.int64)
+        self.fnode = np.asarray(outlets.node, dtype=np.int64)
+        self.finner = np.asarray(outlets.inner, dtype=np.int64)
+        self.coef = np.ascontiguousarray(outlets.coef, dtype=float)
+        self.length = np.ascontiguousarray(outlets.length, dtype=float)
+        self.part = np.asarray(outlets.part, dtype=np.int64)
+        self.h = float(outlets.h)
+        self.sigma = np.empty(len(self.fnode))
+        self.rates = np.zeros((2, len(outlets.labels)))
+        self.rate = np.zeros(len(outlets.labels))
+        is_open = np.zeros(len(self.index), dtype=bool)
+        is_open[self.onodes] = True
+        for q in range(self.cut.shape[0]):
+            left, right = self.left[q], self.right[q]
+            self.cut[q] = (((left >= 0) & is_open[np.maximum(left, 0)]) * 1
+                           + ((right >= 0) & is_open[np.maximum(right, 0)]) * 2)  # fmt: skip
+
+    @property
+    def open_arrays(self):
+        """The open faces' arguments of :func:`_open_step` after the step's :attr:`arrays`."""
+        return (self.onodes, self.fnode, self.finner, self.coef, self.length, self.part, self.h, self.sigma,
+                self.rates, self.rate)  # fmt: skip
+
+    def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
+        alpha, beta, gamma, dt = (float(params[k]) for k in (2, 3, 4, 5))
+        flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (u, v, f)]
+        if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
+            raise ValueError("u_out and v_out must be C-contiguous grid arrays")
+        uo, vo = u_out.reshape(-1), v_out.reshape(-1)
+        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = self.arrays
+        _open_step(
+            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
+            alpha, beta, gamma, dt, uo, vo, stats, nodes, work, *self.open_arrays,
+        )  # fmt: skip
+        self.outlets.rate = self.rate.copy()
 
 
 def second_step(mask, inv_ext_x, inv_ext_y, spacing):
