@@ -12,6 +12,9 @@ on the grid"): its errors on h = 0.2 … 0.025, over the whole disk and over the
 K = {r ≤ 0.8, |x|, |y| ≥ 0.1}, with the open nodes held at u = 0 (the scheme) and, as a
 diagnosis only, held at α times their distance to the rim. Expected run time: 3 min
 (quick: 15 s).
+
+``--scheme second`` writes open_edges_orders_second.md instead: the grid's second-order scheme
+(docs/open-edges.md §8) on the straight edges and the pyramid (the first four cases), compiled.
 """
 
 from pathlib import Path
@@ -35,11 +38,15 @@ CASES = (
 )
 
 
-def main(out, quick=False):
-    """Write open_edges_orders.md: per case the errors on each grid and their fitted orders."""
+def main(out, quick=False, scheme="conservative"):
+    """Write open_edges_orders.md (open_edges_orders_second.md with ``scheme = "second"``): per case
+    the errors on each grid and their fitted orders."""
     lines = ["| case | h | u max | u L¹ | v max | v L¹ |", "| --- | --- | --- | --- | --- | --- |"]
-    for name, silo, opened, hs, *where in CASES[:2] if quick else CASES:
-        evolution = {"backend": "numpy", "tol": 1e-5, "t_max": 80.0, "discretisation": where[0] if where else "auto"}
+    second = scheme == "second"
+    cases = CASES[:4] if second else CASES  # the mesh's second order has no open edges
+    for name, silo, opened, hs, *where in cases[:2] if quick else cases:
+        evolution = {"backend": "numba" if second else "numpy", "tol": 1e-5, "t_max": 80.0, "scheme": scheme,
+                     "discretisation": where[0] if where else "auto"}  # fmt: skip
         case = Case.from_dict({"silo": silo, "source": RAIN, "grid": {"h": hs[0]}, "boundary": {"open": opened},
                                "evolution": evolution})  # fmt: skip
         table = steady_orders(case, hs[:2] if quick else hs)
@@ -48,9 +55,9 @@ def main(out, quick=False):
         orders = table.orders
         lines.append(f"| {name} | order | " + " | ".join("—" if orders[k] is None else f"{orders[k]:.2f}"
                                                            for k in ("u_max", "u_l1", "v_max", "v_l1")) + " |")  # fmt: skip
-    path = Path(out) / "open_edges_orders.md"
+    path = Path(out) / ("open_edges_orders_second.md" if second else "open_edges_orders.md")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return [path, disk_on_the_grid(out, quick)]
+    return [path] if second else [path, disk_on_the_grid(out, quick)]
 
 
 def disk_on_the_grid(out, quick=False):
@@ -103,6 +110,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=".")
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--scheme", choices=("conservative", "second"), default="conservative")
     args = parser.parse_args()
-    for p in main(args.out, quick=args.quick):
+    for p in main(args.out, quick=args.quick, scheme=args.scheme):
         print(p)

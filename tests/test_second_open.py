@@ -1,4 +1,4 @@
-"""The grid's second-order scheme on silos with open edges (docs/open-edges.md §6, docs/method.md §5.7).
+"""The grid's second-order scheme on silos with open edges (docs/open-edges.md §8, docs/method.md §5.7).
 
 Each semi-implicit stage of Heun's step gives the open nodes the open update: u = 0 held, the
 outflow o = β Σ_F σ_F |F|/|cell|, σ_F = max((u_in − u_node)/h, α), in the exchange's place; the
@@ -212,7 +212,7 @@ def test_u_equal_alpha_d_is_the_second_order_steady_u_on_straight_open_edges(sil
 def test_the_pyramid_of_an_open_square_in_second_order():
     """Square, every edge open (compiled, tol = 1e-5): measured at h = 0.1, 0.05, 0.025 u max 0.0466,
     0.0233, 0.0116 (order 1.00: the kinks of u along the diagonals), u L¹ order 2.15, v max 0.98,
-    v L¹ 2.02 (first order: 1.00, 1.86, 0.98, 1.04; docs/open-edges.md §6). Run here on h = 0.1, 0.05,
+    v L¹ 2.02 (first order: 1.00, 1.86, 0.98, 1.04; docs/open-edges.md §8). Run here on h = 0.1, 0.05,
     whose orders were measured 1.00, 2.19, 0.98, 1.99: each asserted ≥ measured − 0.1, and v max at
     h = 0.05 below the first order's error there (0.0701)."""
     c = case(*PYRAMID, 0.1, tol=1e-5, t_max=80.0, backend="numba")

@@ -308,7 +308,7 @@ class OpenGridStepper(GridStepper):
     second-order step with the open update in each stage: its numpy step
     (:func:`~siloheap.evolution.grid.second.step_second_numpy` with ``outlets``) or its
     compiled one (:class:`~siloheap.evolution.grid.second_kernels.OpenSecondKernel`, in the
-    blocks of :data:`~siloheap.evolution.grid.second_blocks.open_block`; docs/open-edges.md §6).
+    blocks of :data:`~siloheap.evolution.grid.second_blocks.open_block`; docs/open-edges.md §8).
 
     Attributes
     ----------
@@ -326,7 +326,7 @@ class OpenGridStepper(GridStepper):
             step = step_second_numpy if self.second else step_numpy
             self.kernel = partial(step, outlets=self.outlets)
             self.block_steps = 1
-        elif self.second:  # the open second-order step (docs/open-edges.md §6), in blocks as the walled one
+        elif self.second:  # the open second-order step (docs/open-edges.md §8), in blocks as the walled one
             from .second_kernels import OpenSecondKernel
 
             inv_ext = self._inv_ext
@@ -379,7 +379,7 @@ class OpenGridStepper(GridStepper):
         """The rate with the open faces and its Jacobian (:class:`OpenSemiDiscrete`); None for a
         scheme without a Jacobian. There is no similarity state to linearise about: the steady
         state is R = 0."""
-        if self.second:  # the ENO2 differences beside the open nodes cut there (docs/open-edges.md §6)
+        if self.second:  # the ENO2 differences beside the open nodes cut there (docs/open-edges.md §8)
             from .second import SecondOrder
 
             semi = SecondOrder(self.grid, self.material, self.sources.at(t)[0].copy(), open_nodes=self.outlets.nodes)

@@ -61,6 +61,16 @@ cell-centred grid and the staircase) mirrors them about that face,
 reconstruction has no neighbour beyond it and is first order there, where the flux
 :math:`-\beta v s` is O(h) small because s is (no flux crosses the wall, ∂U/∂n = 0).
 
+**Open edges** (docs/open-edges.md §8). At an open node u = 0 is held and the heap meets the
+edge at slope α, a kink that the walled mirror (u even about the node) would make a jump of
+2u₁/h in the second difference there. Beside an open node the ENO2 difference takes the
+stencil without it (``cut_prev``, ``cut_next`` of :class:`Stencil`: W = the node's own d).
+Measured: on the straight α d the smoothness weights alone already give the kink weight 0
+(the same e, the same steady errors on the interval and the bay), but with the mirror the
+open square (the pyramid) at h = 0.1 never settles — at t = 40 and 80 still
+max|u_t|/c = 0.010 and 0.072 and the outflow 0.8 % and 4.8 % off the pouring, a chatter of
+the nodes beside the corners — while with the cut it settles (the errors of §6).
+
 **The time step** is Heun's SSP Runge–Kutta 2 scheme built on the first-order scheme's
 stage, the semi-implicit update S (:func:`.scheme.semi_implicit_update`: explicit in the
 transport, pointwise implicit in the exchange) with the second-order rate:
@@ -173,7 +183,7 @@ def _select(rows, cols, shape, values=None):
 
 def stencils(directions, n, length, open_nodes=None):
     """The :class:`Stencil` of each direction of :func:`.scheme.open_faces`; ``length`` the silo's size,
-    ``open_nodes`` the positions of the open nodes (docs/open-edges.md §6), if any."""
+    ``open_nodes`` the positions of the open nodes (docs/open-edges.md §8), if any."""
     out = []
     nodes = np.arange(n)
     is_open = np.zeros(n, dtype=bool)
@@ -508,7 +518,7 @@ def stage(sts, u, v, f, alpha, beta, gamma, dt, kind="weighted", outlets=None):
 
     With ``outlets`` (:class:`.outlets.Outlets`) the open nodes take the open update: the
     outflow rate o of (u) in the exchange's place and δu = 0 (u held), the stage's outflow
-    per open part left in ``outlets.rate`` (docs/open-edges.md §6). The outflow-and-erosion
+    per open part left in ``outlets.rate`` (docs/open-edges.md §8). The outflow-and-erosion
     rate returned is the walled one (it bounds the transport's, which alone limits Δt at an
     open node: its update is implicit in o).
     """
@@ -614,7 +624,7 @@ class SecondOrder(SemiDiscrete):
         The reconstruction of v on the faces (:func:`face_values`, :data:`LIMITERS`).
     open_nodes : ndarray of int, optional
         The open nodes of a silo with open edges (:attr:`.outlets.Outlets.nodes`): the ENO2
-        differences beside them take the stencil without them (docs/open-edges.md §6); the
+        differences beside them take the stencil without them (docs/open-edges.md §8); the
         open update itself is :class:`.outlets.OpenSemiDiscrete`'s.
     """
 
