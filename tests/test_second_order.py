@@ -206,13 +206,76 @@ def test_compiled_step_is_the_numpy_step(silo):
     assert np.array_equal(u_nb[inactive], u[inactive]) and np.array_equal(v_nb[inactive], v[inactive])
 
 
+ROW_GRIDS = {
+    "interval (wall nodes)": (sh.Interval(1.0), 0.02),
+    "rectangle (wall nodes)": (sh.Rectangle((1.0, 0.7)), 0.05),
+    "L-shape (wall faces)": (sh.LShape(1.0), 0.05),
+    "L-shape, arms of 4 cells": (sh.LShape(1.0), 0.125),
+}
+
+
+@pytest.mark.parametrize("name", ROW_GRIDS)
+def test_the_padded_lines_give_the_node_maps_rate_bit_for_bit(name):
+    """The rate on padded lines (second_rows: the stencils at fixed offsets, the standing layer
+    mirrored three deep beyond each wall, NaN for the rolling layer) equals the rate through the
+    node maps (second_kernels._rate) to the last bit, e, G + f and the outflow rate, on random
+    states of grids with walls through nodes and walls on faces; and a whole compiled step taken
+    either way is the same step."""
+    from siloheap.evolution.grid import second_kernels
+    from siloheap.evolution.grid.second_rows import RowLayout, rate_rows
+
+    grid = Grid(*ROW_GRIDS[name])
+    kernel = second_kernels.second_step(grid.mask, 1 / grid.extents[0], 1 / grid.extents[1], (grid.h, grid.h))
+    assert kernel.layout is not None
+    n = len(kernel.index)
+    rng = np.random.default_rng(23)
+    u, v = rng.random(n), 0.3 * rng.random(n) * (rng.random(n) > 0.4)
+    f = rng.random(n) * (rng.random(n) > 0.6)
+    a, b, g = MATERIAL.alpha, MATERIAL.beta, MATERIAL.gamma
+    maps = [np.empty(n) for _ in range(3)]
+    rows = [np.empty(n) for _ in range(3)]
+    second_kernels._rate(
+        u, v, f, kernel.prev, kernel.next, kernel.left, kernel.right, kernel.inv, kernel.hs, kernel.smooth,
+        kernel.cut, a, b, g, *maps, kernel.work,
+    )  # fmt: skip
+    rate_rows(kernel.layout, u, v, f, kernel.hs, kernel.smooth, a, b, g, *rows)
+    for x, y in zip(maps, rows):
+        np.testing.assert_array_equal(x, y)
+    state = [grid.from_nodes(x, fill=0.0) for x in (u, v, f)]
+    by_rows = _step(grid, *state, 2e-3, step=kernel)
+    kernel.rows = second_kernels.row_arrays(None, len(kernel.hs), n)
+    by_maps = _step(grid, *state, 2e-3, step=kernel)
+    for x, y in zip(by_rows, by_maps):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert RowLayout.build(grid.mask, 1 / grid.extents[0], 1 / grid.extents[1], (grid.h, grid.h)) is not None
+
+
+def test_lines_too_short_for_the_mirror_take_the_node_maps():
+    """A grid with a run of fewer than RUN_MIN active nodes along a line (the L-shape at h = 1/4, a
+    strip three nodes high) has no padded layout: its compiled step goes through the node maps and
+    still equals the numpy step."""
+    from siloheap.evolution.grid.second_kernels import second_step
+
+    for silo, h in ((sh.LShape(1.0), 0.25), (sh.Rectangle((1.0, 0.2)), 0.1)):
+        grid = Grid(silo, h)
+        kernel = second_step(grid.mask, 1 / grid.extents[0], 1 / grid.extents[1], (grid.h, grid.h))
+        assert kernel.layout is None and not kernel.rows[0]
+        rng = np.random.default_rng(3)
+        state = [grid.from_nodes(rng.random(grid.n_active), fill=0.0) for _ in range(3)]
+        u_nb, v_nb, _ = _step(grid, *state, 1e-3, step=kernel)
+        u_np, v_np, _ = _step(grid, *state, 1e-3)
+        scale = max(np.abs(u_np - state[0]).max(), np.abs(v_np - state[1]).max())
+        assert np.abs(u_nb - u_np).max() < 1e-12 * scale and np.abs(v_nb - v_np).max() < 1e-12 * scale
+
+
 def test_scheme_second_in_the_evolution_table():
     """``scheme = "second"`` runs the compiled second-order step on the grid: the Table 1 case at
     h = 0.01 (tol 1e-5) stops at similarity with ‖V − v‖∞ against the exact V below 4.5e-5 (measured
     1.59e-5; first order 4.50e-4), the stepper's linearisation is the second-order rate; the
     second-order scheme with the paper's slope is refused; on the triangulation it runs the mesh's
     compiled second-order step (tests/test_mesh_second.py), on a curved silo with open edges (the
-    mesh) it is refused."""
+    mesh) it is refused; a bay with an open edge on the grid linearises the second-order rate with
+    its open faces (tests/test_second_open.py)."""
     case = table1_case(0.01, tol=1e-5, scheme="second")
     evolution = sh.Evolution(case)
     assert isinstance(evolution.stepper.linearisation(), SecondOrder)
@@ -234,6 +297,14 @@ def test_scheme_second_in_the_evolution_table():
     })  # fmt: skip
     with pytest.raises(sh.CaseError, match="open edges"):
         sh.Evolution(open_disk)
+    from siloheap.evolution.grid.outlets import OpenSemiDiscrete
+
+    open_bay = sh.Case.from_dict({
+        "silo": {"shape": "rectangle", "size": [1.0, 0.5]}, "boundary": {"open": [{"edge": 0}]},
+        "source": [{"kind": "uniform", "intensity": 1.0}], "grid": {"h": 0.1}, "evolution": {"scheme": "second"},
+    })  # fmt: skip
+    linearised = sh.Evolution(open_bay).stepper.linearisation()
+    assert isinstance(linearised, OpenSemiDiscrete) and isinstance(linearised.semi, SecondOrder)
 
 
 def test_stability_command_linearises_the_second_order_scheme(tmp_path, capsys):

@@ -37,7 +37,7 @@ __all__ = ["block", "open_block"]
 @numba.njit(cache=True, error_model="numpy")
 def _block_serial(u, v, u_next, v_next, f, kernel, params, stats, control, records):
     """The block's second-order steps; ``kernel`` the tuple of :meth:`.second_kernels.SecondKernel.arrays`."""
-    index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = kernel
+    index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows, nodes, work = kernel
     n, code = 0, _RETRY
     while code == _RETRY:
         dt, landing = _block_propose(control)
@@ -46,7 +46,7 @@ def _block_serial(u, v, u_next, v_next, f, kernel, params, stats, control, recor
             break
         params[DT] = dt
         _step(
-            u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
+            u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows,
             params[ALPHA], params[BETA], params[GAMMA], dt, u_next, v_next, stats, nodes, work,
         )  # fmt: skip
         verdict = _block_judge(control, params, stats, records, n, dt, landing)
@@ -73,7 +73,7 @@ block = Threaded(_block_serial, _block_serial)
 def _open_block_serial(u, v, u_next, v_next, f, kernel, faces, params, stats, control, records, outflow, u_change):
     """The block's open second-order steps; ``faces`` the tuple of
     :attr:`.second_kernels.OpenSecondKernel.open_arrays`."""
-    index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = kernel
+    index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, _, nodes, work = kernel
     onodes, fnode, finner, coef, length, part, h, sigma, rates, rate = faces
     n, code = 0, _RETRY
     while code == _RETRY:

@@ -11,9 +11,12 @@ beyond a wall, and the real neighbours, −1 at a wall) are built once per grid,
 by :func:`second_step`, which returns a step with the first-order step's signature. The
 tests compare it with the numpy version on random states (to 1e-12).
 
-Its cost per node update is many first-order ones (benchmarks/bench_second.py): the
-first-order rows are a stencil over contiguous grid rows, this step gathers through the
-node maps, with three divisions per node and direction in the weights.
+Where every line of the grid has runs of at least four active nodes, far enough apart
+(:class:`.second_rows.RowLayout`), the rate runs on padded lines instead
+(:mod:`.second_rows`: the stencils at fixed offsets, which vectorise), the same numbers bit
+for bit; the node maps serve the other grids and the open edges. Its cost per node update is
+still several first-order ones (benchmarks/bench_second.py): about six divisions per node
+and direction in the weights.
 
 References
 ----------
@@ -28,6 +31,7 @@ import numpy as np
 from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
 from .scheme import open_faces
 from .second import OUTER, SMOOTH_V, WALL_HALF, box_length
+from .second_rows import BUFFERS, RowLayout, _rate_rows
 
 __all__ = ["second_step", "SecondKernel", "OpenSecondKernel"]
 
@@ -155,12 +159,23 @@ def _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, ga
 
 @numba.njit(cache=True, error_model="numpy")
 def _stage(
-    u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u_new, v_new, out, work
+    u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, rows, alpha, beta, gamma, dt, u_new, v_new, out, work
 ):  # fmt: skip
-    """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v)."""
+    """One semi-implicit stage S of the second-order rate; ``out`` receives the rate of (u, v).
+
+    ``rows`` (:func:`row_arrays`): where its first entry is true the rate runs on the padded
+    lines of :mod:`.second_rows` (the same numbers bit for bit, faster), else through the node maps.
+    """
     e = work[3]
     supply = work[4]
-    _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, e, supply, out, work)
+    if rows[0]:
+        _rate_rows(
+            u, v, f, rows[1], rows[2], rows[3], rows[4], rows[5], rows[6], rows[7], rows[8], hs, smooth,
+            alpha, beta, gamma, e, supply, out, rows[9], rows[10], rows[11], rows[12], rows[13], rows[14],
+            rows[15], rows[16], rows[17], rows[18],
+        )  # fmt: skip
+    else:
+        _rate(u, v, f, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, e, supply, out, work)
     for k in range(u.shape[0]):
         vn = (v[k] + dt * supply[k]) / (1.0 + dt * e[k])
         v_new[k] = vn
@@ -230,7 +245,7 @@ def _finish(u, v, index, row, volume, u_out, v_out, stats, nodes):
 
 @numba.njit(cache=True, error_model="numpy")
 def _step(
-    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt,
+    u, v, f, index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows, alpha, beta, gamma, dt,
     u_out, v_out, stats, nodes, work,
 ):  # fmt: skip
     """The Heun step on flat grid arrays (u, v, f, u_out, v_out: C order), with the per-row statistics.
@@ -240,8 +255,9 @@ def _step(
     _gather(u, v, f, index, nodes)
     un, vn, fn = nodes[0], nodes[1], nodes[2]
     u1, v1, u2, v2 = nodes[3], nodes[4], nodes[5], nodes[6]
-    _stage(un, vn, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u1, v1, nodes[7], work)
-    _stage(u1, v1, fn, prev, nxt, left, right, inv, hs, smooth, cut, alpha, beta, gamma, dt, u2, v2, nodes[8], work)
+    maps = (prev, nxt, left, right, inv, hs, smooth, cut, rows)
+    _stage(un, vn, fn, *maps, alpha, beta, gamma, dt, u1, v1, nodes[7], work)
+    _stage(u1, v1, fn, *maps, alpha, beta, gamma, dt, u2, v2, nodes[8], work)
     _finish(u, v, index, row, volume, u_out, v_out, stats, nodes)
 
 
@@ -356,13 +372,15 @@ class SecondKernel:
         self.nodes = np.empty((9, n))
         self.work = np.empty((8, n))
         self.cut = np.zeros((dims, n), dtype=np.int64)  # no open nodes (OpenSecondKernel sets them)
+        self.layout = RowLayout.build(m, inv_ext_x, inv_ext_y, spacing)
+        self.rows = row_arrays(self.layout, dims, n)
 
     @property
     def arrays(self):
         """The step's arrays after the state, in :func:`_step`'s order (what a block of steps takes)."""
         return (
             self.index, self.row, self.volume, self.prev, self.next, self.left, self.right, self.inv, self.hs,
-            self.smooth, self.cut, self.nodes, self.work,
+            self.smooth, self.cut, self.rows, self.nodes, self.work,
         )  # fmt: skip
 
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
@@ -371,9 +389,9 @@ class SecondKernel:
         if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
             raise ValueError("u_out and v_out must be C-contiguous grid arrays")
         uo, vo = u_out.reshape(-1), v_out.reshape(-1)
-        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = self.arrays
+        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows, nodes, work = self.arrays
         _step(
-            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
+            flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows,
             alpha, beta, gamma, dt, uo, vo, stats, nodes, work,
         )  # fmt: skip
 
@@ -398,6 +416,8 @@ class OpenSecondKernel(SecondKernel):
         self.sigma = np.empty(len(self.fnode))
         self.rates = np.zeros((2, len(outlets.labels)))
         self.rate = np.zeros(len(outlets.labels))
+        self.layout = None  # the open stage takes the node maps (its ENO2 cuts beside open nodes)
+        self.rows = row_arrays(None, self.cut.shape[0], len(self.index))
         is_open = np.zeros(len(self.index), dtype=bool)
         is_open[self.onodes] = True
         for q in range(self.cut.shape[0]):
@@ -417,12 +437,22 @@ class OpenSecondKernel(SecondKernel):
         if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
             raise ValueError("u_out and v_out must be C-contiguous grid arrays")
         uo, vo = u_out.reshape(-1), v_out.reshape(-1)
-        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, nodes, work = self.arrays
+        index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, _, nodes, work = self.arrays
         _open_step(
             flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
             alpha, beta, gamma, dt, uo, vo, stats, nodes, work, *self.open_arrays,
         )  # fmt: skip
         self.outlets.rate = self.rate.copy()
+
+
+def row_arrays(layout, dims, n):
+    """The ``rows`` argument of :func:`_stage`: (True, the layout's arrays…) or (False, empty arrays of the same types)."""
+    if layout is not None:
+        return (True, layout.pos, layout.ghost_dst, layout.ghost_src, layout.ghost_ptr, layout.face, layout.inv,
+                layout.lines, layout.width, *layout.buffers)  # fmt: skip
+    ints, floats = np.zeros(0, dtype=np.int64), np.zeros((dims, 0))
+    return (False, np.zeros((dims, 0), dtype=np.int64), ints, ints, np.zeros(dims + 1, dtype=np.int64), floats, floats,
+            np.zeros(dims, dtype=np.int64), np.zeros(dims, dtype=np.int64), *(floats for _ in BUFFERS))  # fmt: skip
 
 
 def second_step(mask, inv_ext_x, inv_ext_y, spacing):
