@@ -446,7 +446,7 @@ class OpenSecondKernel(SecondKernel):
 
 
 def row_arrays(layout, dims, n):
-    """The ``rows`` argument of :func:`_stage`: (True, the layout's arrays…), or False and empty arrays of their types."""
+    """The ``rows`` argument of :func:`_stage`: (True, the layout's arrays…), or False and empty arrays."""
     if layout is not None:
         return (True, layout.pos, layout.ghost_dst, layout.ghost_src, layout.ghost_ptr, layout.face, layout.inv,
                 layout.lines, layout.width, *layout.buffers)  # fmt: skip
