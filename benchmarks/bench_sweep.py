@@ -1,6 +1,6 @@
 """Benchmark of a sweep: the wall time on a LocalCluster against the same points in this process.
 
-    python benchmarks/bench_sweep.py [--points 8] [--h 0.01] [--workers N]
+    python benchmarks/bench_sweep.py [--points 8] [--h 0.01] [--workers N] [--housekeeping]
 
 The points are true finite-element similarity solutions of the unit square with a central
 inlet, one α each (about 10⁴ nodes at h = 0.01: a second or more per point on one core).
@@ -15,7 +15,11 @@ point less its second: the imports and the first solve's setup, paid once by the
 and once by every worker side by side), with the ratio it allows, (W + Nt/p)/(W + Nt) for
 N points of t seconds on p workers (docs/sweeps.md), and the machine's own ceiling: the
 same points dealt to p plain processes side by side, no Dask, against one process. Run it on
-a quiet machine: the ratio is the machine's, not the package's, when other processes hold the cores. Expected run
+a quiet machine: the ratio is the machine's, not the package's, when other processes hold the cores.
+With ``--housekeeping`` it runs instead the sweep on started LocalClusters with Dask's own
+housekeeping (ticks, monitors, work stealing at their defaults) and with the package's
+(``siloheap.analyses.sweep.WORKER_CONFIG``), in turns, against one serial run, idle and then
+beside one busy process. Expected run
 time: about 2 × points × the time of one point, two clusters' starts, and three points
 more for W.
 """
@@ -98,12 +102,58 @@ def warm_up(sweep):
     return json.loads(out.stdout)
 
 
+def housekeeping(sweep, workers, repeats=2):
+    """The sweep on started LocalClusters with Dask's housekeeping and with the package's, in turns, against serial.
+
+    Dask's: the settings of ``local_cluster`` before (only its profiler off); the package's:
+    :data:`siloheap.analyses.sweep.WORKER_CONFIG` (ticks, monitors and work stealing slowed or off).
+    """
+    from siloheap.analyses import sweep as module
+
+    settings = {"Dask's": {"distributed.worker.profile.enabled": False}, "the package's": dict(module.WORKER_CONFIG)}
+    work = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    try:
+        for label, busy in (("idle", None), ("beside one busy process", "while True: pass")):
+            process = subprocess.Popen([sys.executable, "-c", busy]) if busy else None
+            try:
+                clock = time.perf_counter()
+                run_sweep(sweep, work / f"serial-{len(label)}.zarr", scheduler="serial")
+                serial = time.perf_counter() - clock
+                times = {name: [] for name in settings}
+                for repeat in range(repeats):
+                    for k, (name, config) in enumerate(settings.items()):
+                        module.WORKER_CONFIG = config
+                        cluster = local_cluster(workers)
+                        try:
+                            clock = time.perf_counter()
+                            store = work / f"{k}-{repeat}-{len(label)}.zarr"
+                            run_sweep(sweep, store, scheduler=cluster.scheduler_address)
+                            times[name].append(time.perf_counter() - clock)
+                        finally:
+                            cluster.close()
+                module.WORKER_CONFIG = settings["the package's"]
+                print(f"{label}: serial {serial:.2f} s")
+                for name, seconds in times.items():
+                    ratios = ", ".join(f"{t / serial:.3f}" for t in seconds)
+                    print(f"  {name:>14s} housekeeping: {', '.join(f'{t:.2f}' for t in seconds)} s, ratio {ratios}")
+            finally:
+                if process is not None:
+                    process.kill()
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=8, help="points of the sweep (default 8)")
     parser.add_argument("--h", type=float, default=0.01, help="mesh size (default 0.01)")
     parser.add_argument("--workers", type=int, help="LocalCluster processes (default: the cores allowed)")
+    parser.add_argument("--housekeeping", action="store_true",
+                        help="instead: Dask's own housekeeping against the package's (sweep.WORKER_CONFIG), "
+                             "interleaved, idle and beside one busy process")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.housekeeping:
+        return housekeeping(square_sweep(args.points, args.h), args.workers or available_cores())
     import xarray as xr
     import zarr  # noqa: F401 - the client's store library, imported before either run is timed
 

@@ -78,10 +78,22 @@ MESSAGE_CHARS = 300
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 #: Tasks a LocalCluster's scheduler sends a worker per thread (local_cluster).
 WORKER_SATURATION = 1.0
-#: A LocalCluster's workers run without Dask's statistical profiler, which samples the running
-#: thread's stack every 10 ms for the dashboard (no dashboard is served): on a machine whose
-#: cores all compute, its wake-ups and the GIL it takes come out of the points' time.
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+#: A LocalCluster runs without what serves a dashboard it does not have, and with its
+#: housekeeping slowed: Dask's statistical profiler (the running thread's stack every 10 ms),
+#: the event-loop tick (20 ms: it only measures how long the loop was blocked), the system
+#: monitor (500 ms: CPU and memory for the dashboard), the workers' memory monitor (100 ms;
+#: 1 s here: a worker over its memory limit is still paused or restarted, a second later) and
+#: work stealing (the scheduler already hands a point only to an idle thread, saturation 1.0).
+#: Measured idle over 10 s on the 2-core machine: the scheduler's process 0.74 s of CPU and
+#: each worker 0.3 s by default, 0.11 s and 0.04 s so; on a machine whose cores all compute
+#: points, that CPU comes out of the points' time (docs/sweeps.md).
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "10s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
 #: What a sweep needs installed (the ``sweep`` extra).
 ENGINES = ("dask", "distributed", "xarray", "zarr")
 #: The attribute of the store holding the sweep it was made for.
