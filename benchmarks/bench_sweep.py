@@ -102,6 +102,22 @@ def warm_up(sweep):
     return json.loads(out.stdout)
 
 
+def idle_cpu(cluster, seconds=10.0):
+    """CPU seconds this process (client and scheduler) and each worker process take in ``seconds`` of idling."""
+    import psutil
+    from distributed import Client
+
+    with Client(cluster) as client:
+        client.run(lambda: None)  # every worker up
+        me = psutil.Process()
+        processes = [me] + [p for p in me.children(recursive=True) if p.pid in set(client.run(os.getpid).values())]
+        before = [sum(p.cpu_times()[:2]) for p in processes]
+        time.sleep(seconds)
+        used = [sum(p.cpu_times()[:2]) - b for p, b in zip(processes, before)]
+    return f"client and scheduler {used[0]:.2f} s, workers " + ", ".join(f"{u:.2f}" for u in used[1:]) + \
+        f" s of CPU in {seconds:g} s"
+
+
 def housekeeping(sweep, workers, repeats=2):
     """The sweep on started LocalClusters with Dask's housekeeping and with the package's, in turns, against serial.
 
@@ -111,6 +127,14 @@ def housekeeping(sweep, workers, repeats=2):
     from siloheap.analyses import sweep as module
 
     settings = {"Dask's": {"distributed.worker.profile.enabled": False}, "the package's": dict(module.WORKER_CONFIG)}
+    for name, config in settings.items():  # the CPU a started cluster takes doing nothing
+        module.WORKER_CONFIG = config
+        cluster = local_cluster(workers)
+        try:
+            print(f"{name:>14s} housekeeping, the cluster idle: {idle_cpu(cluster)}")
+        finally:
+            cluster.close()
+    module.WORKER_CONFIG = settings["the package's"]
     work = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
     try:
         for label, busy in (("idle", None), ("beside one busy process", "while True: pass")):

@@ -84,9 +84,9 @@ WORKER_SATURATION = 1.0
 #: monitor (500 ms: CPU and memory for the dashboard), the workers' memory monitor (100 ms;
 #: 1 s here: a worker over its memory limit is still paused or restarted, a second later) and
 #: work stealing (the scheduler already hands a point only to an idle thread, saturation 1.0).
-#: Measured idle over 10 s on the 2-core machine: the scheduler's process 0.74 s of CPU and
-#: each worker 0.3 s by default, 0.11 s and 0.04 s so; on a machine whose cores all compute
-#: points, that CPU comes out of the points' time (docs/sweeps.md).
+#: Measured idle over 10 s on the 2-core machine (benchmarks/bench_sweep.py --housekeeping): the
+#: scheduler's process 0.80 s of CPU and each worker 0.29 s by default, 0.12 s and 0.05 s so; on a
+#: machine whose cores all compute points, that CPU comes out of the points' time (docs/sweeps.md).
 WORKER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
