@@ -68,6 +68,8 @@ class Fits(NamedTuple):
     owner: np.ndarray  #: (S,) the slot's node i
     length: np.ndarray  #: (S,) |x_j − x_i|
     half: np.ndarray  #: (S, 2) (x_j − x_i)/2: from a node to its edge's midpoint
+    hessian: tuple  #: (hxx, hxy, hyy), each (n, n): the fitted second derivatives at the nodes
+    along: np.ndarray  #: (S, 3) (t_x², 2 t_x t_y, t_y²): tᵀHt = along · (hxx, hxy, hyy) at either end of the slot
 
 
 def _rings(dual):
@@ -120,7 +122,8 @@ def fits(dual):
 
     return Fits(
         gx=ops["gx"], gy=ops["gy"], kappa_tail=along(owner), kappa_head=along(head), owner=owner,
-        length=length, half=0.5 * vec,
+        length=length, half=0.5 * vec, hessian=(ops["hxx"], ops["hxy"], ops["hyy"]),
+        along=np.column_stack([t[:, 0] ** 2, 2.0 * t[:, 0] * t[:, 1], t[:, 1] ** 2]),
     )  # fmt: skip
 
 

@@ -22,14 +22,16 @@ with the statistics of :class:`~siloheap.evolution.stats.StepStats` (the rate th
 of the two stages'). The fits' sparse operators enter as raw CSR arrays
 (:class:`SecondArrays`, built once per mesh).
 
-A step is four passes over the nodes — ∇v, stage 1, ∇v¹, stage 2 with Heun's average and
-the statistics — each node computed alone from the previous pass's arrays, in the mesh's
-own node order. The parallel build shares every pass out in the first-order step's
-:data:`~siloheap.evolution.mesh.kernels.CHUNKS` chunks and sums the statistics chunk by
-chunk, in order, as the serial build does: the two give the same numbers bit for bit on any
-thread count (:class:`~siloheap.threads.Threaded`). No floating-point freedoms (IEEE
-arithmetic in the numpy twin's order of operations, the sparse products summed in their
-stored order as scipy does): the compiled step equals the numpy step to round-off
+A step is four passes over the nodes — ∇v and H(u), stage 1, ∇v¹ and H(u¹), stage 2 with
+Heun's average and the statistics — each node computed alone from the previous pass's
+arrays, in the mesh's own node order. The fitted Hessian is computed once per node and each
+slot takes tᵀHt at its two ends from it (the numpy step applies the slots' combined
+operators: the same numbers to round-off, at a third of the products). The parallel build
+shares every pass out in the first-order step's :data:`~siloheap.evolution.mesh.kernels.CHUNKS`
+chunks and sums the statistics chunk by chunk, in order, as the serial build does: the two
+give the same numbers bit for bit on any thread count (:class:`~siloheap.threads.Threaded`).
+No floating-point freedoms (IEEE arithmetic, the sparse products summed in their stored
+order as scipy does): the compiled step equals the numpy step to round-off
 (``tests/test_mesh_second.py``).
 
 References
@@ -51,8 +53,11 @@ from .layout import COSINE, INV_SINE2
 
 __all__ = ["SecondArrays", "second_step"]
 
-#: The rows of :attr:`SecondArrays.scratch`: the first stage's u¹, v¹, and ∇v of the stage's input.
-U1, V1, GRAD_X, GRAD_Y = range(4)
+#: The fits, in the rows of :attr:`SecondArrays.fit_val`.
+FITS = ("d/dx", "d/dy", "d2/dx2", "d2/dxdy", "d2/dy2")
+#: The rows of :attr:`SecondArrays.scratch`: the first stage's u¹, v¹, ∇v and the fitted Hessian
+#: (H_xx, H_xy, H_yy) of u of the stage's input.
+U1, V1, GRAD_X, GRAD_Y, H_XX, H_XY, H_YY = range(7)
 
 #: The time update of one node, inlined (:func:`siloheap.evolution.update.semi_implicit`).
 _semi_implicit = numba.njit(inline="always", error_model="numpy")(update.semi_implicit)
@@ -61,37 +66,34 @@ _semi_implicit = numba.njit(inline="always", error_model="numpy")(update.semi_im
 class SecondArrays(NamedTuple):
     """The fits of a mesh as raw arrays, for the compiled second-order step.
 
-    Each operator of :class:`~siloheap.evolution.mesh.second.Fits` as its CSR triple (row
-    pointers, columns, values); slots are the DualMesh's (grouped by node, as in
+    The five fits of :class:`~siloheap.evolution.mesh.second.Fits` (∇ and the Hessian) as one
+    CSR structure (row pointers, columns: each node's ring) with five rows of values, applied
+    in one pass; slots are the DualMesh's (grouped by node, as in
     :class:`~siloheap.evolution.mesh.kernels.DualArrays`). Flat: numba's parallel loops take
     no nested tuples. ``scratch`` and ``down`` are written by every step: one set of arrays
     serves one step at a time.
     """
 
-    gx_ptr: np.ndarray  #: (n + 1,) ∂/∂x at the nodes
-    gx_col: np.ndarray  #: (nnz,)
-    gx_val: np.ndarray  #: (nnz,)
-    gy_ptr: np.ndarray  #: (n + 1,) ∂/∂y
-    gy_col: np.ndarray
-    gy_val: np.ndarray
-    kt_ptr: np.ndarray  #: (S + 1,) tᵀHt of the slot's own node along the slot
-    kt_col: np.ndarray
-    kt_val: np.ndarray
-    kh_ptr: np.ndarray  #: (S + 1,) tᵀHt of its neighbour along the slot
-    kh_col: np.ndarray
-    kh_val: np.ndarray
+    fit_ptr: np.ndarray  #: (n + 1,) the fits' rows: one ring (or ring of rings) per node, shared by all five
+    fit_col: np.ndarray  #: (nnz,)
+    fit_val: np.ndarray  #: (5, nnz) ∂/∂x, ∂/∂y, ∂²/∂x², ∂²/∂x∂y, ∂²/∂y² (rows in :data:`FITS` order)
+    along: np.ndarray  #: (S, 3) (t_x², 2 t_x t_y, t_y²) of the slot: tᵀHt from a node's Hessian
     length: np.ndarray  #: (S,) |x_j − x_i|
     half: np.ndarray  #: (S, 2) (x_j − x_i)/2
     sector: np.ndarray  #: (S, 4) the ring step's sector coefficients: c and 1/(1 − c²) where a sector starts, else 0
-    scratch: np.ndarray  #: (4, n) u¹, v¹, ∂v/∂x, ∂v/∂y (rows :data:`U1` … :data:`GRAD_Y`)
+    scratch: np.ndarray  #: (7, n) u¹, v¹, ∂v/∂x, ∂v/∂y, H_xx, H_xy, H_yy (rows :data:`U1` … :data:`H_YY`)
     down: np.ndarray  #: (S,) the corrected downhill slopes of the stage under way
 
     @classmethod
     def from_fits(cls, fit, dual):
         """The arrays of the fits ``fit`` (:func:`~siloheap.evolution.mesh.second.fits`) of ``dual``."""
         fields = {}
-        for name, op in (("gx", fit.gx), ("gy", fit.gy), ("kt", fit.kappa_tail), ("kh", fit.kappa_head)):
-            fields.update({name + "_ptr": op.indptr, name + "_col": op.indices, name + "_val": op.data})
+        ops = (fit.gx, fit.gy, *fit.hessian)
+        first = ops[0]
+        for op in ops[1:]:  # the five fits of a node are rows of one pseudo-inverse: one ring, one order
+            if not (np.array_equal(op.indptr, first.indptr) and np.array_equal(op.indices, first.indices)):
+                raise ValueError("the fits' operators do not share their sparsity")
+        fields.update(fit_ptr=first.indptr, fit_col=first.indices, fit_val=np.stack([op.data for op in ops]))
         partner, cosine = dual.slot_partner, dual.slot_cosine
         sector = np.zeros((len(partner), 4))
         starts = partner >= 0
@@ -99,18 +101,9 @@ class SecondArrays(NamedTuple):
         sector[starts, INV_SINE2] = 1.0 / (1.0 - cosine[starts] ** 2)
         n = dual.n_nodes
         return cls(
-            **fields, length=np.ascontiguousarray(fit.length), half=np.ascontiguousarray(fit.half), sector=sector,
-            scratch=np.empty((4, n)), down=np.empty(len(partner)),
+            **fields, along=np.ascontiguousarray(fit.along), length=np.ascontiguousarray(fit.length),
+            half=np.ascontiguousarray(fit.half), sector=sector, scratch=np.empty((7, n)), down=np.empty(len(partner)),
         )  # fmt: skip
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _row(ptr, col, val, r, x):
-    """Row r of a CSR operator times x, summed in the stored order (scipy's)."""
-    total = 0.0
-    for k in range(ptr[r], ptr[r + 1]):
-        total += val[k] * x[col[k]]
-    return total
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -125,13 +118,15 @@ def _minmod(a, b):
 def _stage_node(i, u, v, f, arrays, second, alpha, beta, gamma, dt):
     """The semi-implicit stage S at node i: u⁺, v⁺ and the outflow-and-erosion rate.
 
-    Reads u and v at i and its neighbours and ∇v (the scratch rows, of this v) at both;
-    writes the corrected downhill slopes of i's slots into ``second.down``.
+    Reads u and v at i and its neighbours, and ∇v and the Hessian of u (the scratch rows,
+    of this u and v) at both; writes the corrected downhill slopes of i's slots into
+    ``second.down``.
     """
     ptr, node, trans = arrays.slot_ptr, arrays.slot_node, arrays.slot_trans
     inv_length, partner = arrays.slot_inv_length, arrays.slot_partner
     length, half, down = second.length, second.half, second.down
     gvx, gvy = second.scratch[GRAD_X], second.scratch[GRAD_Y]
+    hxx, hxy, hyy, along = second.scratch[H_XX], second.scratch[H_XY], second.scratch[H_YY], second.along
     ui = u[i]
     vi = v[i]
     gxi = gvx[i]
@@ -141,8 +136,8 @@ def _stage_node(i, u, v, f, arrays, second, alpha, beta, gamma, dt):
     for s in range(ptr[i], ptr[i + 1]):
         j = node[s]
         rise = u[j] - ui
-        k_tail = _row(second.kt_ptr, second.kt_col, second.kt_val, s, u)
-        k_head = _row(second.kh_ptr, second.kh_col, second.kh_val, s, u)
+        k_tail = along[s, 0] * hxx[i] + along[s, 1] * hxy[i] + along[s, 2] * hyy[i]
+        k_head = along[s, 0] * hxx[j] + along[s, 1] * hxy[j] + along[s, 2] * hyy[j]
         d = (ui - u[j]) * inv_length[s]
         down[s] = d + 0.5 * length[s] * _minmod(k_tail, k_head)
         hx = half[s, 0]
@@ -173,12 +168,27 @@ def _stage_node(i, u, v, f, arrays, second, alpha, beta, gamma, dt):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _gradients(start, stop, v, second):
-    """∇v at nodes start..stop − 1 from the fits, into the scratch rows."""
-    gvx, gvy = second.scratch[GRAD_X], second.scratch[GRAD_Y]
+def _fitted(start, stop, u, v, second):
+    """∇v and the Hessian of u at nodes start..stop − 1 from the fits, into the scratch rows.
+
+    Once per node: each slot then takes tᵀHt at its two ends from them (three products
+    where the fitted κ of each slot's ends would be two rows of the fits per slot).
+    """
+    scratch, ptr, col, val = second.scratch, second.fit_ptr, second.fit_col, second.fit_val
     for i in range(start, stop):
-        gvx[i] = _row(second.gx_ptr, second.gx_col, second.gx_val, i, v)
-        gvy[i] = _row(second.gy_ptr, second.gy_col, second.gy_val, i, v)
+        gx = gy = hxx = hxy = hyy = 0.0
+        for k in range(ptr[i], ptr[i + 1]):  # each sum in the stored order, as scipy's products
+            uj, vj = u[col[k]], v[col[k]]
+            gx += val[0, k] * vj
+            gy += val[1, k] * vj
+            hxx += val[2, k] * uj
+            hxy += val[3, k] * uj
+            hyy += val[4, k] * uj
+        scratch[GRAD_X, i] = gx
+        scratch[GRAD_Y, i] = gy
+        scratch[H_XX, i] = hxx
+        scratch[H_XY, i] = hxy
+        scratch[H_YY, i] = hyy
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -248,10 +258,10 @@ def _step_serial(u, v, f, arrays, second, alpha, beta, gamma, dt, u_out, v_out, 
     chunks = min(n, CHUNKS)
     partial = np.empty((chunks, stats.size))
     rate0 = np.empty(chunks)
-    _gradients(0, n, v, second)
+    _fitted(0, n, u, v, second)
     for c in range(chunks):
         rate0[c] = _first_stage(c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, second, alpha, beta, gamma, dt)
-    _gradients(0, n, second.scratch[V1], second)
+    _fitted(0, n, second.scratch[U1], second.scratch[V1], second)
     for c in range(chunks):
         _second_stage(
             c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, second, alpha, beta, gamma, dt, rate0[c],
@@ -267,12 +277,12 @@ def _step_parallel(u, v, f, arrays, second, alpha, beta, gamma, dt, u_out, v_out
     partial = np.empty((chunks, stats.size))
     rate0 = np.empty(chunks)
     for c in numba.prange(chunks):
-        _gradients(c * n // chunks, (c + 1) * n // chunks, v, second)
+        _fitted(c * n // chunks, (c + 1) * n // chunks, u, v, second)
     for c in numba.prange(chunks):
         rate0[c] = _first_stage(c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, second, alpha, beta, gamma, dt)
-    v1 = second.scratch[V1]
+    u1, v1 = second.scratch[U1], second.scratch[V1]
     for c in numba.prange(chunks):
-        _gradients(c * n // chunks, (c + 1) * n // chunks, v1, second)
+        _fitted(c * n // chunks, (c + 1) * n // chunks, u1, v1, second)
     for c in numba.prange(chunks):
         _second_stage(
             c * n // chunks, (c + 1) * n // chunks, u, v, f, arrays, second, alpha, beta, gamma, dt, rate0[c],
