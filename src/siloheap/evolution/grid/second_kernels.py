@@ -31,51 +31,9 @@ import numpy as np
 from .kernels import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
 from .scheme import open_faces
 from .second import OUTER, SMOOTH_V, WALL_HALF, box_length
-from .second_rows import BUFFERS, RowLayout, _rate_rows
+from .second_rows import BUFFERS, RowLayout, _rate_rows, _smoothness, _upwind_face, _weighted
 
 __all__ = ["second_step", "SecondKernel", "OpenSecondKernel"]
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _smoothness(left, right):
-    l2 = left * left
-    r2 = right * right
-    total = l2 + r2
-    return l2 * r2 / total if total > 0 else 0.0
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _weighted(d_a, d_b, B_a, B_b, c_a):
-    wa = c_a * B_b
-    wb = (1.0 - c_a) * B_a
-    total = wa + wb
-    if total > 0:
-        return (wa * d_a + wb * d_b) / total
-    return c_a * d_a + (1.0 - c_a) * d_b
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _clip(value, up):
-    hi = max(2.0 * up, 0.0)
-    return min(max(value, 0.0), hi)
-
-
-@numba.njit(inline="always", error_model="numpy")
-def _upwind_face(v_up, v_down, outer, beyond, eps):
-    """The face value of v from its upwind node: v_up − ½W(outer, own) clipped to [0, 2 v_up].
-
-    ``outer`` the difference beyond the upwind node (away from the face; NaN where there is
-    no node beyond it), ``beyond`` the same beyond the downwind node (NaN where none), both
-    oriented as v_up − v_down is; W weighs the outer difference against the face's own
-    (own = v_up − v_down) by their smoothness (:func:`.second.face_values`).
-    """
-    own = v_up - v_down
-    if math.isnan(outer):
-        return _clip(v_up - 0.5 * own, v_up)
-    dd_up = outer - own
-    dd_down = own - beyond if not math.isnan(beyond) else 0.0
-    xc = _smoothness(dd_up, dd_down) + eps
-    return _clip(v_up - 0.5 * _weighted(outer, own, dd_up * dd_up + eps, xc, 0.5), v_up)
 
 
 @numba.njit(cache=True, error_model="numpy")

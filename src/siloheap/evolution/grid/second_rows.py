@@ -139,7 +139,15 @@ def _clip(value, up):
 
 @numba.njit(inline="always", error_model="numpy")
 def _upwind_face(v_up, v_down, outer, beyond, eps):
-    """:func:`.second_kernels._upwind_face` without branches on the data (both cases computed, one kept)."""
+    """The face value of v from its upwind node: v_up − ½W(outer, own) clipped to [0, 2 v_up].
+
+    ``outer`` the difference beyond the upwind node (away from the face; NaN where there is
+    no node beyond it), ``beyond`` the same beyond the downwind node (NaN where none), both
+    oriented as v_up − v_down is; W weighs the outer difference against the face's own
+    (own = v_up − v_down) by their smoothness (:func:`.second.face_values`). Both cases are
+    computed and one kept, so that a loop over faces has no branch on the data. Shared by
+    the node maps' rate (:mod:`.second_kernels`).
+    """
     own = v_up - v_down
     first = _clip(v_up - 0.5 * own, v_up)
     dd_up = outer - own
