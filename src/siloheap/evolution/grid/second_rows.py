@@ -23,7 +23,7 @@ numba's lowering of ``range(3, m)`` with an access at ``c − 1`` is not vectori
 
 References
 ----------
-docs/method.md §5.7; docs/performance.md §2.
+docs/method.md §5.7 (the scheme, and its cost per node update).
 """
 
 import math
