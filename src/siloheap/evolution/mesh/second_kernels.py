@@ -46,9 +46,9 @@ import numpy as np
 
 from ...threads import Threaded
 from .. import update
-from ..reductions import combine_stats, larger, smaller
+from ..reductions import larger, smaller
 from ..stats import DU_MAX, DU_MIN, DU_SUM, DU_VOLUME, NOT_FINITE, OUTFLOW_MAX, V_MAX, V_MIN
-from .kernels import CHUNKS, _sector
+from .kernels import CHUNKS, _reduce, _sector
 from .layout import COSINE, INV_SINE2
 
 __all__ = ["SecondArrays", "second_step"]
@@ -241,14 +241,6 @@ def _second_stage(start, stop, u, v, f, arrays, second, alpha, beta, gamma, dt, 
     out[NOT_FINITE] = 0.0 if np.isfinite(check) else 1.0
     out[DU_VOLUME] = du_vol
     out[V_MAX] = v_max
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _reduce(partial, stats):
-    """Combine the statistics of the chunks (rows of partial) into stats, in order."""
-    stats[:] = partial[0]
-    for c in range(1, partial.shape[0]):
-        combine_stats(stats, partial[c])
 
 
 @numba.njit(cache=True, error_model="numpy")
