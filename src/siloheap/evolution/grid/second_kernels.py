@@ -281,6 +281,16 @@ def _open_step(
     _finish(u, v, index, row, volume, u_out, v_out, stats, nodes)
 
 
+def _call_arguments(params, state, outputs):
+    """A step call's material and Δt (from ``params``), its state and source as flat C arrays
+    (copied where they are not), and flat views of its outputs (which must be C-contiguous)."""
+    if not all(a.flags.c_contiguous for a in outputs):
+        raise ValueError("u_out and v_out must be C-contiguous grid arrays")
+    scalars = tuple(float(params[k]) for k in (2, 3, 4, 5))
+    flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in state]
+    return scalars, flat, tuple(a.reshape(-1) for a in outputs)
+
+
 class SecondKernel:
     """The compiled second-order step on one masked grid: raw arrays built once, called per step.
 
@@ -293,9 +303,12 @@ class SecondKernel:
     inv_ext_x, inv_ext_y : ndarray
         1 / extents of the control volumes along x and y.
     spacing : (float, float)
+    rows : bool, optional
+        Whether the rate may run on padded lines (:mod:`.second_rows`, where the grid allows);
+        False: through the node maps always.
     """
 
-    def __init__(self, mask, inv_ext_x, inv_ext_y, spacing):
+    def __init__(self, mask, inv_ext_x, inv_ext_y, spacing, rows=True):
         m = np.asarray(mask, dtype=bool)
         self.shape = m.shape
         index, directions = open_faces(m, inv_ext_x, inv_ext_y, spacing)
@@ -330,7 +343,7 @@ class SecondKernel:
         self.nodes = np.empty((9, n))
         self.work = np.empty((8, n))
         self.cut = np.zeros((dims, n), dtype=np.int64)  # no open nodes (OpenSecondKernel sets them)
-        self.layout = RowLayout.build(m, inv_ext_x, inv_ext_y, spacing)
+        self.layout = RowLayout.build(m, inv_ext_x, inv_ext_y, spacing) if rows else None
         self.rows = row_arrays(self.layout, dims, n)
 
     @property
@@ -342,11 +355,7 @@ class SecondKernel:
         )  # fmt: skip
 
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
-        alpha, beta, gamma, dt = (float(params[k]) for k in (2, 3, 4, 5))
-        flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (u, v, f)]
-        if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
-            raise ValueError("u_out and v_out must be C-contiguous grid arrays")
-        uo, vo = u_out.reshape(-1), v_out.reshape(-1)
+        (alpha, beta, gamma, dt), flat, (uo, vo) = _call_arguments(params, (u, v, f), (u_out, v_out))
         index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows, nodes, work = self.arrays
         _step(
             flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, rows,
@@ -360,7 +369,8 @@ class OpenSecondKernel(SecondKernel):
     each call leaves the step's outflow per open part, ½(r¹ + r²), in ``outlets.rate``."""
 
     def __init__(self, mask, inv_ext_x, inv_ext_y, spacing, outlets):
-        super().__init__(mask, inv_ext_x, inv_ext_y, spacing)
+        # The open stage takes the node maps (its ENO2 differences cut beside the open nodes): no padded lines.
+        super().__init__(mask, inv_ext_x, inv_ext_y, spacing, rows=False)
         if not np.array_equal(self.index, outlets.index):
             raise ValueError("the outlets belong to another grid")
         self.outlets = outlets
@@ -374,8 +384,6 @@ class OpenSecondKernel(SecondKernel):
         self.sigma = np.empty(len(self.fnode))
         self.rates = np.zeros((2, len(outlets.labels)))
         self.rate = np.zeros(len(outlets.labels))
-        self.layout = None  # the open stage takes the node maps (its ENO2 cuts beside open nodes)
-        self.rows = row_arrays(None, self.cut.shape[0], len(self.index))
         is_open = np.zeros(len(self.index), dtype=bool)
         is_open[self.onodes] = True
         for q in range(self.cut.shape[0]):
@@ -390,11 +398,7 @@ class OpenSecondKernel(SecondKernel):
                 self.rates, self.rate)  # fmt: skip
 
     def __call__(self, u, v, f, mask, inv_ext_x, inv_ext_y, params, u_out, v_out, stats):
-        alpha, beta, gamma, dt = (float(params[k]) for k in (2, 3, 4, 5))
-        flat = [np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (u, v, f)]
-        if not (u_out.flags.c_contiguous and v_out.flags.c_contiguous):
-            raise ValueError("u_out and v_out must be C-contiguous grid arrays")
-        uo, vo = u_out.reshape(-1), v_out.reshape(-1)
+        (alpha, beta, gamma, dt), flat, (uo, vo) = _call_arguments(params, (u, v, f), (u_out, v_out))
         index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut, _, nodes, work = self.arrays
         _open_step(
             flat[0], flat[1], flat[2], index, row, volume, prev, nxt, left, right, inv, hs, smooth, cut,
